@@ -1,0 +1,143 @@
+"""Layer previews read back from a G-code file: the extrusion polylines of one `;LAYER:K`
+section, as 3-D points (mm), for `GET /api/jobs/{id}/preview?layer=K`.
+
+One pass indexes the file (byte offset of each layer and the machine state there: position,
+absolute or relative moves and extrusion), so a preview reads only its own layer. The index is
+cached per file (path, size, mtime). Pure Python, no numpy: it runs in the daemon's loop and a
+layer is small.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+_WORD = re.compile(r"([A-Za-z])([-+]?(?:\d+\.?\d*|\.\d+))")
+MAX_POINTS = 50_000  # per layer returned; denser layers are thinned evenly
+
+
+@dataclass(frozen=True)
+class _State:
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    e: float = 0.0
+    relative: bool = False
+    relative_e: bool = False
+
+
+@dataclass(frozen=True)
+class _Layer:
+    number: int
+    offset: int
+    state: _State
+
+
+@dataclass(frozen=True)
+class LayerIndex:
+    """Where each layer starts in the file."""
+
+    path: Path
+    layers: tuple[_Layer, ...]
+    end: int
+
+
+_cache: dict[tuple[str, int, int], LayerIndex] = {}
+
+
+def _step(state: _State, line: str) -> tuple[_State, bool]:
+    """Apply one G-code line; returns the new state and whether it was an extruding move."""
+    cmd = line.split(";", 1)[0].strip()
+    if not cmd:
+        return state, False
+    words = {k.upper(): float(v) for k, v in _WORD.findall(cmd)}
+    head = cmd.split(None, 1)[0].upper()
+    if head in ("G90",):
+        return replace(state, relative=False, relative_e=False), False
+    if head == "G91":
+        return replace(state, relative=True, relative_e=True), False
+    if head == "M82":
+        return replace(state, relative_e=False), False
+    if head == "M83":
+        return replace(state, relative_e=True), False
+    if head == "G92":
+        return replace(state, **{k.lower(): v for k, v in words.items() if k in "XYZE"}), False
+    if head not in ("G0", "G1", "G00", "G01"):
+        return state, False
+    vals = {}
+    for axis in "XYZ":
+        if axis in words:
+            cur = getattr(state, axis.lower())
+            vals[axis.lower()] = cur + words[axis] if state.relative else words[axis]
+    extruding = False
+    if "E" in words:
+        de = words["E"] if state.relative_e else words["E"] - state.e
+        vals["e"] = state.e + de
+        moved = any(vals.get(a, getattr(state, a)) != getattr(state, a) for a in "xyz")
+        extruding = de > 0 and moved and head in ("G1", "G01")
+    return replace(state, **vals), extruding
+
+
+def index(path: str | Path) -> LayerIndex:
+    """Index the `;LAYER:` sections of a G-code file (cached while the file is unchanged)."""
+    p = Path(path)
+    st = p.stat()
+    key = (str(p), st.st_size, st.st_mtime_ns)
+    found = _cache.get(key)
+    if found is not None:
+        return found
+    layers: list[_Layer] = []
+    state = _State()
+    offset = 0
+    with p.open("rb") as f:
+        for raw in f:
+            line = raw.decode("ascii", "replace")
+            if line.startswith(";LAYER:"):
+                try:
+                    number = int(line[7:].split()[0])
+                except (ValueError, IndexError):
+                    number = len(layers)
+                layers.append(_Layer(number, offset, state))
+            else:
+                state, _ = _step(state, line)
+            offset += len(raw)
+    result = LayerIndex(p, tuple(layers), offset)
+    if len(_cache) > 16:
+        _cache.clear()
+    _cache[key] = result
+    return result
+
+
+def layer_paths(path: str | Path, layer: int) -> dict[str, Any]:
+    """`{"layer": K, "layer_count": n, "paths": [[[x, y, z], ...], ...]}` for the layer at
+    position K of the file (0-based); IndexError when there is no such layer."""
+    idx = index(path)
+    if not 0 <= layer < len(idx.layers):
+        raise IndexError(f"no layer {layer} (the file has {len(idx.layers)})")
+    start = idx.layers[layer]
+    end = idx.layers[layer + 1].offset if layer + 1 < len(idx.layers) else idx.end
+    state = start.state
+    paths: list[list[list[float]]] = []
+    current: list[list[float]] | None = None
+    with Path(path).open("rb") as f:
+        f.seek(start.offset)
+        data = f.read(end - start.offset)
+    for raw in data.decode("ascii", "replace").splitlines():
+        if raw.startswith(";"):
+            continue
+        before = state
+        state, extruding = _step(state, raw)
+        if extruding:
+            if current is None or current[-1] != [before.x, before.y, before.z]:
+                current = [[before.x, before.y, before.z]]
+                paths.append(current)
+            current.append([state.x, state.y, state.z])
+        elif (state.x, state.y, state.z) != (before.x, before.y, before.z):
+            current = None
+    total = sum(len(p) for p in paths)
+    if total > MAX_POINTS:
+        keep = max(2, total // MAX_POINTS + 1)
+        paths = [[p[0], *p[1:-1][::keep], p[-1]] if len(p) > 2 else p for p in paths]
+    return {"layer": layer, "layer_count": len(idx.layers), "paths": paths}
