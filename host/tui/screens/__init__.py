@@ -1,0 +1,1 @@
+"""The dashboard's modal screens: emergency-stop confirmation and the G-code console."""

@@ -1,0 +1,107 @@
+"""The current layer: a top view of its toolpath and a side view of the curved layers so far.
+
+Drawn with Unicode braille dots from the polylines of `GET /api/jobs/{id}/preview?layer=K`. The
+widget keeps the polylines of the layers it has fetched (a cache of answers, not printer state).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from rich.console import Group, RenderableType
+from rich.text import Text
+from textual.widget import Widget
+
+from .canvas import BrailleCanvas, Projector, bounds, draw_paths
+
+Paths = list[list[Sequence[float]]]
+
+CURRENT_STYLE = "bold #ffb000"
+EARLIER_STYLE = "#5f87af"
+
+
+class LayerPreview(Widget):
+    """Top view (XY) of the current layer and side view (XZ) of the layers fetched so far."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        self.job_id: object = None
+        self.current_layer: int | None = None
+        self.layer_count: int | None = None
+        self.cached: dict[int, Paths] = {}
+        self.note = "no job"
+
+    def on_mount(self) -> None:
+        """Titled border."""
+        self.border_title = "Layer preview"
+
+    def set_job(self, job_id: object) -> None:
+        """Start over for another job (drops the cached layers)."""
+        if job_id != self.job_id:
+            self.job_id = job_id
+            self.cached.clear()
+            self.current_layer = None
+            self.layer_count = None
+            self.note = "no job" if job_id is None else "waiting for a layer…"
+            self.refresh()
+
+    def set_layer(self, layer: int, paths: Paths, layer_count: int | None = None) -> None:
+        """Add the polylines of `layer` and make it the current one."""
+        self.cached[layer] = [p for p in paths if len(p) > 0]
+        self.current_layer = layer
+        if layer_count is not None:
+            self.layer_count = layer_count
+        self.note = ""
+        self.refresh()
+
+    def set_note(self, note: str) -> None:
+        """Show `note` instead of a drawing (no preview available, error...)."""
+        self.note = note
+        self.refresh()
+
+    def _view(self, cols: int, rows: int, ix: int, iy: int, stretch: float) -> list[Text]:
+        canvas = BrailleCanvas(cols, rows)
+        if self.current_layer is None:
+            return [Text(r) for r in canvas.rows_text()]
+        current = self.cached.get(self.current_layer, [])
+        if ix == 0 and iy == 1:  # top view: the current layer, scaled to every layer's XY extent
+            box = bounds((p for ps in self.cached.values() for p in ps), 0, 1)
+            proj = Projector(box, canvas)
+            draw_paths(canvas, current, proj, 0, 1, tag=1)
+        else:  # side view: every fetched layer up to the current one, current on top
+            below = [k for k in sorted(self.cached) if k <= self.current_layer]
+            box = bounds((p for k in below for p in self.cached[k]), ix, iy)
+            proj = Projector(box, canvas, stretch_v=stretch)
+            for k in below:
+                tag = 1 if k == self.current_layer else 0
+                draw_paths(canvas, self.cached[k], proj, ix, iy, tag=tag)
+        out = []
+        for r, row in enumerate(canvas.rows_text()):
+            t = Text(no_wrap=True)
+            for c, ch in enumerate(row):
+                tag = canvas.tag_at(c, r)
+                t.append(ch, CURRENT_STYLE if tag == 1 else EARLIER_STYLE if tag == 0 else "")
+            out.append(t)
+        return out
+
+    def render(self) -> RenderableType:
+        """Two views side by side (wide) or stacked (narrow), with a caption line."""
+        width, height = self.content_size.width, self.content_size.height
+        if self.current_layer is None or width < 8 or height < 3:
+            return Text(self.note, style="dim")
+        n = f" of {self.layer_count}" if self.layer_count else ""
+        caption = Text.assemble((f"layer {self.current_layer + 1}{n}", "bold"),
+                                ("  top view · side view (x-z)", "dim"), no_wrap=True,
+                                overflow="ellipsis")
+        rows = height - 1
+        if width >= 2 * rows * 2:  # wide: side by side
+            half = (width - 1) // 2
+            top = self._view(half, rows, 0, 1, 1.0)
+            side = self._view(width - 1 - half, rows, 0, 2, 1.0)
+            lines = [Text.assemble(a, Text("│", "dim"), b) for a, b in zip(top, side, strict=True)]
+        else:  # narrow: stacked
+            top_rows = max(1, rows * 2 // 3)
+            top = self._view(width, top_rows, 0, 1, 1.0)
+            side = self._view(width, rows - top_rows, 0, 2, 1.0)
+            lines = [*top, *side]
+        return Group(caption, *lines)
