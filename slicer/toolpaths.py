@@ -1,0 +1,223 @@
+"""2-D toolpaths of each layer, in XY: perimeters, solid skins and raster infill, in print order.
+
+Each layer becomes one polyline through all its paths (:class:`LayerPaths`): extruding segments
+carry their :class:`MoveKind`, the connectors between paths are ``TRAVEL``. Lifting onto the
+layer surface, flow and travel planning come later (``lift.py``, ``flow.py``, ``travel.py``).
+
+All geometry work is done with vectorized shapely 2 calls over whole arrays of layers or lines;
+there is no per-point Python loop. Units: mm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry.base import BaseGeometry
+
+from .toolpath import MoveKind
+
+FloatArray = NDArray[np.float64]
+KindArray = NDArray[np.int8]
+
+
+@dataclass(frozen=True)
+class LayerPaths:
+    """One layer's 2-D toolpath: a polyline through all its paths in print order.
+
+    Attributes:
+        k: layer index.
+        xy: (P, 2) float64 XY points in mm.
+        kind: (P-1,) int8 MoveKind of the segment from xy[i] to xy[i+1]; connectors between
+            paths are ``MoveKind.TRAVEL``.
+    """
+
+    k: int
+    xy: FloatArray
+    kind: KindArray
+
+    @property
+    def empty(self) -> bool:
+        """True when the layer has nothing to print."""
+        return len(self.xy) < 2
+
+
+@dataclass(frozen=True)
+class PathSettings:
+    """What the 2-D stage needs: line width (mm), counts and the infill density (0..1)."""
+
+    line_width: float
+    perimeters: int = 2
+    infill: float = 0.2
+    top_layers: int = 4
+    bottom_layers: int = 3
+    min_ring_length: float | None = None  # rings shorter than this are dropped (mm); None: 2 w
+
+
+def _window_intersections(regions: NDArray[np.object_], n: int) -> NDArray[np.object_]:
+    """W[i] = intersection of regions[i .. i+n-1] for i in 0..L-n; (L-n+1,) geometries."""
+    w = regions.copy()
+    for m in range(1, n):
+        w = shapely.intersection(w[:-1], regions[m : m + len(w) - 1])
+    return w
+
+
+def solid_masks(regions: Sequence[BaseGeometry], top_layers: int,
+                bottom_layers: int) -> NDArray[np.object_]:
+    """Where each layer must be solid: (L,) geometries.
+
+    Layer k is solid where the part ends within ``top_layers`` layers above it or
+    ``bottom_layers`` layers below it: region_k minus (the intersection of the regions above)
+    intersected with (the intersection of the regions below). Beyond the first or last layer
+    there is no part, so the first ``bottom_layers`` and last ``top_layers`` layers are solid.
+    """
+    r = np.empty(len(regions), dtype=object)
+    r[:] = list(regions)
+    n_layers = len(r)
+    empty = shapely.Polygon()
+    up = r.copy()  # T = 0: no top skin, "the part above" is everything in this layer
+    down = r.copy()
+    if top_layers > 0:
+        up = np.full(n_layers, empty, dtype=object)
+        if n_layers > top_layers:
+            up[: n_layers - top_layers] = _window_intersections(r[1:], top_layers)
+    if bottom_layers > 0:
+        down = np.full(n_layers, empty, dtype=object)
+        if n_layers > bottom_layers:
+            down[bottom_layers:] = _window_intersections(r[:-1], bottom_layers)
+    keep = shapely.intersection(up, down)
+    return np.asarray(shapely.difference(r, keep), dtype=object)
+
+
+def raster_segments(area: BaseGeometry, spacing: float, vertical: bool) -> FloatArray:
+    """Straight raster lines of ``area`` at ``spacing`` (mm) on a global grid, in print order.
+
+    Lines run along x (``vertical`` False) or y, at positions (i + 1/2) * spacing across them,
+    so sparse infill stacks from layer to layer. Returns (M, 2, 2) segments (start, end),
+    ordered by scanline with alternating direction (boustrophedon).
+    """
+    if area.is_empty or spacing <= 0:
+        return np.zeros((0, 2, 2))
+    x0, y0, x1, y1 = area.bounds
+    lo, hi = (x0, x1) if vertical else (y0, y1)
+    a0, a1 = (y0 - 1.0, y1 + 1.0) if vertical else (x0 - 1.0, x1 + 1.0)
+    first = np.floor(lo / spacing - 0.5)
+    pos = (np.arange(first, np.ceil(hi / spacing) + 1.0) + 0.5) * spacing
+    pos = pos[(pos > lo) & (pos < hi)]
+    if len(pos) == 0:
+        return np.zeros((0, 2, 2))
+    n = len(pos)
+    coords = np.empty((n, 2, 2))
+    if vertical:
+        coords[:, :, 0] = pos[:, None]
+        coords[:, 0, 1], coords[:, 1, 1] = a0, a1
+    else:
+        coords[:, :, 1] = pos[:, None]
+        coords[:, 0, 0], coords[:, 1, 0] = a0, a1
+    lines = shapely.multilinestrings(shapely.linestrings(coords))
+    cut = shapely.intersection(lines, area)
+    parts = shapely.get_parts(cut)
+    parts = parts[shapely.get_type_id(parts) == 1]  # LineStrings only (drop touching points)
+    if len(parts) == 0:
+        return np.zeros((0, 2, 2))
+    pts, idx = shapely.get_coordinates(parts, return_index=True)
+    starts = np.searchsorted(idx, np.arange(len(parts)))
+    ends = np.append(starts[1:], len(idx)) - 1
+    seg = np.stack([pts[starts], pts[ends]], axis=1)
+    along, across = (1, 0) if vertical else (0, 1)
+    # Orient every segment along +axis, then order by scanline and alternate the direction.
+    flip = seg[:, 0, along] > seg[:, 1, along]
+    seg[flip] = seg[flip, ::-1]
+    line_no = np.round(seg[:, 0, across] / spacing - 0.5).astype(np.int64)
+    odd = (line_no - line_no.min()) % 2 == 1
+    key = np.where(odd, -seg[:, 0, along], seg[:, 0, along])
+    order = np.lexsort((key, line_no))
+    seg = seg[order]
+    odd = odd[order]
+    seg[odd] = seg[odd, ::-1]
+    keep = np.hypot(*(seg[:, 1] - seg[:, 0]).T) > 1e-6
+    return np.asarray(seg[keep], dtype=float)
+
+
+def _rings_block(geom: BaseGeometry, kind: MoveKind, min_len: float) -> tuple[FloatArray,
+                                                                             KindArray]:
+    """All rings (exteriors and holes) of ``geom`` as one polyline with travel connectors."""
+    if geom.is_empty:
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
+    polys = shapely.get_parts(geom)
+    polys = polys[shapely.get_type_id(polys) == 3]
+    rings = shapely.get_rings(polys)
+    rings = rings[~shapely.is_missing(rings)]
+    rings = rings[shapely.length(rings) >= min_len]
+    if len(rings) == 0:
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
+    pts, idx = shapely.get_coordinates(rings, return_index=True)
+    kinds = np.where(idx[1:] == idx[:-1], np.int8(kind), np.int8(MoveKind.TRAVEL))
+    return pts, kinds.astype(np.int8)
+
+
+def _segments_block(seg: FloatArray, kind: MoveKind) -> tuple[FloatArray, KindArray]:
+    """(M, 2, 2) segments as one polyline: extrude, travel, extrude, ..."""
+    if len(seg) == 0:
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
+    pts = seg.reshape(-1, 2)
+    kinds = np.full(len(pts) - 1, np.int8(MoveKind.TRAVEL), dtype=np.int8)
+    kinds[0::2] = np.int8(kind)
+    return pts, kinds
+
+
+def _join(blocks: list[tuple[FloatArray, KindArray]]) -> tuple[FloatArray, KindArray]:
+    """Concatenate polylines with a travel connector between consecutive non-empty blocks."""
+    blocks = [b for b in blocks if len(b[0])]
+    if not blocks:
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
+    pts = np.concatenate([b[0] for b in blocks])
+    parts: list[KindArray] = []
+    for i, (_, kinds) in enumerate(blocks):
+        if i:
+            parts.append(np.array([MoveKind.TRAVEL], dtype=np.int8))
+        parts.append(kinds)
+    return pts, np.concatenate(parts).astype(np.int8)
+
+
+def plan_layers(regions: Sequence[BaseGeometry], settings: PathSettings) -> list[LayerPaths]:
+    """The 2-D toolpath of every layer from its region (shapely (Multi)Polygon in XY, mm).
+
+    Per layer: inner walls (innermost first), the outer wall, then solid skin where the layer
+    is within ``top_layers``/``bottom_layers`` of the part's top or bottom, then sparse raster
+    infill at ``infill`` density; rasters alternate 0/90 degrees between layers. At
+    ``infill`` >= 1 the whole interior is solid (SKIN where a skin is due, FILL elsewhere).
+    """
+    w = settings.line_width
+    n_layers = len(regions)
+    if n_layers == 0:
+        return []
+    r = np.empty(n_layers, dtype=object)
+    r[:] = list(regions)
+    min_len = settings.min_ring_length if settings.min_ring_length is not None else 2.0 * w
+    walls = [shapely.buffer(r, -(i + 0.5) * w, join_style="mitre", mitre_limit=2.0)
+             for i in range(settings.perimeters)]
+    inner = shapely.buffer(r, -settings.perimeters * w, join_style="mitre", mitre_limit=2.0) \
+        if settings.perimeters > 0 else r
+    solid = solid_masks(r, settings.top_layers, settings.bottom_layers)
+    skin_area = shapely.intersection(inner, solid)
+    fill_area = shapely.difference(inner, solid)
+    density = min(max(settings.infill, 0.0), 1.0)
+    out: list[LayerPaths] = []
+    for k in range(n_layers):
+        vertical = k % 2 == 1
+        blocks = [_rings_block(walls[i][k], MoveKind.WALL_INNER, min_len)
+                  for i in range(settings.perimeters - 1, 0, -1)]
+        if settings.perimeters > 0:
+            blocks.append(_rings_block(walls[0][k], MoveKind.WALL_OUTER, min_len))
+        blocks.append(_segments_block(raster_segments(skin_area[k], w, vertical),
+                                      MoveKind.SKIN))
+        if density > 0:
+            blocks.append(_segments_block(raster_segments(fill_area[k], w / density, vertical),
+                                          MoveKind.FILL))
+        xy, kind = _join(blocks)
+        out.append(LayerPaths(k, xy, kind))
+    return out
