@@ -53,6 +53,16 @@ def kind_of(name: str) -> str:
     return "other"
 
 
+def _partial_target(name: str) -> str:
+    """The name a file being written will get: `.x.stl` / `x.stl.part` / `x.stl.tmp` -> `x.stl`
+    (rsync's `.x.stl.AbC123` gives `x.stl.AbC123`, matched by prefix)."""
+    bare = name.lstrip(".")
+    for suffix in (".tmp", ".part"):
+        if bare.lower().endswith(suffix):
+            bare = bare[: -len(suffix)]
+    return bare
+
+
 def _stem(name: str) -> str:
     return name.rsplit(".", 1)[0] if "." in name else name
 
@@ -149,14 +159,13 @@ class Inbox:
             async for changes in awatch(self.folder, stop_event=stop, recursive=False,
                                         debounce=100, step=20):
                 self.watching = "watchfiles"
-                deleted_partials = {Path(p).name for c, p in changes
-                                    if c == Change.deleted and is_being_written(Path(p).name)}
+                gone = [_partial_target(Path(p).name) for c, p in changes
+                        if c == Change.deleted and is_being_written(Path(p).name)]
                 for c, p in changes:
                     name = Path(p).name
-                    if c == Change.added and deleted_partials and not is_being_written(name):
-                        seen = self._seen.get(name)
-                        if seen is None:
-                            self._note_renamed(name)
+                    if c == Change.added and not is_being_written(name) and any(
+                            t == name or t.startswith(name + ".") for t in gone):
+                        self._note_renamed(name)
                 if self._wake is not None:
                     self._wake.set()
         except Exception as err:  # inotify limits, odd file systems: fall back to polling
@@ -170,7 +179,9 @@ class Inbox:
         except OSError:
             return
         now = time.monotonic()
-        self._seen[name] = _Seen((st.st_size, st.st_mtime_ns), now, now, renamed_in=True)
+        seen = self._seen.get(name)
+        if seen is None or seen.stable_at is None:
+            self._seen[name] = _Seen((st.st_size, st.st_mtime_ns), now, now, renamed_in=True)
 
     # --- one scan ----------------------------------------------------------------------------
     def scan(self, now: float | None = None) -> list[Arrival]:
@@ -183,11 +194,7 @@ class Inbox:
             if name in AREAS and entry.is_dir(follow_symlinks=False):
                 continue
             if is_being_written(name):
-                bare = name.lstrip(".")
-                for suffix in (".tmp", ".part"):
-                    if bare.lower().endswith(suffix):
-                        bare = bare[: -len(suffix)]
-                partial_stems.add(_stem(bare))
+                partial_stems.add(_stem(_partial_target(name)))
                 continue
             try:
                 st = entry.stat(follow_symlinks=False)

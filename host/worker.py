@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import logging
 import multiprocessing
 import re
@@ -47,8 +48,8 @@ class JobSettings(BaseModel):
     @classmethod
     def _check_surface(cls, v: str | None) -> str | None:
         if v is not None:
-            from camber.slicer.surfaces import parse_surface
             from camber.slicer.errors import SlicerInputError
+            from camber.slicer.surfaces import parse_surface
 
             try:
                 parse_surface(v)
@@ -116,10 +117,8 @@ def check_gcode(path: Path) -> Prepared:
                 if line.startswith(";LAYER:"):
                     layers += 1
                 if line.startswith(";ESTIMATED_TIME_S:") or line.startswith(";TIME:"):
-                    try:
+                    with contextlib.suppress(ValueError):
                         est = float(line.split(":", 1)[1])
-                    except ValueError:
-                        pass
                 cmd = line.split(";", 1)[0].strip()
                 if not cmd:
                     continue

@@ -1,0 +1,95 @@
+"""`camber jobs`: the queue and history, from the running daemon or from its database."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+from ..errors import CamberError
+
+
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
+    """Add `jobs` to the CLI."""
+    p = sub.add_parser(
+        "jobs", parents=[common], help="list the job queue and history",
+        description="List jobs (id, file, state, reason, times) from the running daemon, or "
+                    "from the data folder's database when the daemon is down.",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--data", metavar="DIR", default="camber-data",
+                   help="the daemon's data folder (default ./camber-data)")
+    p.add_argument("--api", metavar="HOST:PORT",
+                   help="the daemon's API (default: the address in DATA/daemon.json)")
+    p.add_argument("--key", metavar="KEY", help="API key (default: DATA/api-key)")
+    p.set_defaults(func=_jobs)
+
+
+def _from_api(url: str, key: str | None) -> list[dict[str, Any]] | None:
+    req = urllib.request.Request(url.rstrip("/") + "/api/jobs",
+                                 headers={"X-Api-Key": key or ""})
+    try:
+        with urllib.request.urlopen(req, timeout=3) as resp:
+            data = json.loads(resp.read().decode("utf-8"))
+    except urllib.error.HTTPError as err:
+        if err.code == 401:
+            raise CamberError("the daemon refused the API key (give --key)", url) from None
+        return None
+    except (urllib.error.URLError, OSError, ValueError):
+        return None
+    jobs = data.get("jobs") if isinstance(data, dict) else None
+    return jobs if isinstance(jobs, list) else None
+
+
+def _from_db(data: Path) -> list[dict[str, Any]]:
+    from ..daemon import DB_NAME
+    from ..jobs import JobStore
+
+    db = data / DB_NAME
+    if not db.is_file():
+        raise CamberError("no daemon answers and there is no job database here", data)
+    store = JobStore(db, readonly=True)
+    try:
+        return [j.to_dict() for j in store.list()]
+    finally:
+        store.close()
+
+
+def _when(t: Any) -> str:
+    return "-" if not isinstance(t, int | float) else time.strftime("%m-%d %H:%M:%S",
+                                                                     time.localtime(t))
+
+
+def _jobs(args: argparse.Namespace) -> int:
+    from ..daemon import INFO_NAME, KEY_NAME
+
+    data = Path(args.data).expanduser().resolve()
+    url = f"http://{args.api}" if args.api and "://" not in args.api else args.api
+    if url is None and (data / INFO_NAME).is_file():
+        try:
+            url = json.loads((data / INFO_NAME).read_text(encoding="utf-8")).get("api")
+        except ValueError:
+            url = None
+    key = args.key
+    if key is None and (data / KEY_NAME).is_file():
+        key = (data / KEY_NAME).read_text(encoding="utf-8").strip()
+    jobs = _from_api(url, key) if url else None
+    source = f"daemon at {url}" if jobs is not None else f"database in {data} (daemon down)"
+    if jobs is None:
+        jobs = _from_db(data)
+    if args.json:
+        print(json.dumps({"source": source, "jobs": jobs}, indent=1))
+        return 0
+    print(f"# {len(jobs)} jobs, from the {source}")
+    print(f"{'id':>4}  {'state':11s} {'created':14s} {'started':14s} {'finished':14s} "
+          f"file / reason")
+    for j in jobs:
+        reason = f"  ({j.get('reason')})" if j.get("reason") else ""
+        print(f"{j.get('id', ''):>4}  {j.get('state', ''):11s} {_when(j.get('created')):14s} "
+              f"{_when(j.get('started')):14s} {_when(j.get('finished')):14s} "
+              f"{j.get('name', '')}{reason}")
+    return 0

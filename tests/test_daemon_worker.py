@@ -1,0 +1,74 @@
+"""Job settings, G-code checks and the worker process (bad input -> a reason, never a crash)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from camber.host.errors import CamberError
+from camber.host.worker import Worker, check_gcode, read_sidecar, validate_settings
+
+
+def test_settings_mirror_slice_flags(tmp_path: Path) -> None:
+    f = tmp_path / "part.yaml"
+    f.write_text("surface: quadratic:A=0.01,B=0.01\nlayer_height: 0.2\nperimeters: 3\n"
+                 "infill: 0.25\nprofile: marlin-generic\n")
+    assert read_sidecar(f) == {"surface": "quadratic:A=0.01,B=0.01", "layer_height": 0.2,
+                               "perimeters": 3, "infill": 0.25, "profile": "marlin-generic"}
+
+
+@pytest.mark.parametrize(("text", "expect"), [
+    ("colour: red\n", "colour: unknown key"),
+    ("infill: 2\n", "infill: must be <= 1"),
+    ("surface: wavy\n", "surface: bad surface 'wavy'"),
+    ("layer_height: [1\n", "not valid YAML at line"),
+    ("!!python/object/apply:os.system ['echo hi']\n", "not valid YAML"),
+    ("- 1\n", "expected a mapping"),
+])
+def test_bad_sidecar_one_line(tmp_path: Path, text: str, expect: str) -> None:
+    f = tmp_path / "part.yaml"
+    f.write_text(text)
+    with pytest.raises(CamberError) as info:
+        read_sidecar(f)
+    assert expect in info.value.line() and "\n" not in info.value.line()
+    assert info.value.line().startswith("part.yaml: ")
+
+
+def test_settings_from_api() -> None:
+    assert validate_settings({"infill": 0.5}, "settings") == {"infill": 0.5}
+    with pytest.raises(CamberError):
+        validate_settings({"perimeters": "many"}, "settings")
+
+
+def test_check_gcode(tmp_path: Path) -> None:
+    good = tmp_path / "good.gcode"
+    good.write_text(";ESTIMATED_TIME_S:12.5\nG28\n;LAYER:0\nG1 X1 Y1 E0.1 ; go\n;LAYER:1\nM105\n")
+    r = check_gcode(good)
+    assert r.ok and r.layer_count == 2 and r.stats == {"commands": 3, "layers": 2,
+                                                       "est_time_s": 12.5}
+    cases = {
+        b"\x00\x01\xffbinary": "not ASCII",
+        b"G28\nhello world\n": "line 2: not a G-code command",
+        b"G1 X" + b"1" * 100 + b"\n": "longer than",
+        b"; only comments\n\n": "no G-code commands",
+        b"G1 X1\x07\n": "control characters",
+    }
+    for data, expect in cases.items():
+        bad = tmp_path / "bad.gcode"
+        bad.write_bytes(data)
+        r = check_gcode(bad)
+        assert not r.ok and expect in r.reason, (data, r.reason)
+
+
+async def test_worker_process_runs_checks(tmp_path: Path) -> None:
+    g = tmp_path / "a.gcode"
+    g.write_text("G28\nG1 X1\n")
+    w = Worker(timeout_s=60)
+    try:
+        r = await w.run("gcode", str(g), "", {}, "marlin-generic")
+        assert r.ok and r.gcode == str(g)
+        r = await w.run("other", str(g), "", {}, "marlin-generic")
+        assert not r.ok and "cannot print" in r.reason
+    finally:
+        w.close()
