@@ -21,7 +21,7 @@ from typing import NoReturn
 from .errors import CamberError
 
 # Subcommands in the order `camber --help` lists them. Each issue adds its own when it works.
-COMMANDS = ["profiles", "dashboard"]
+COMMANDS = ["profiles", "serve", "jobs", "dashboard"]
 
 
 class _Parser(argparse.ArgumentParser):
