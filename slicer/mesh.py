@@ -13,6 +13,8 @@ lowest point at the profile's bed height.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +31,8 @@ MIN_FACET_AREA = 1e-12
 #: A part thinner than this in any axis (mm), or with less volume (mm^3), cannot be sliced.
 MIN_EXTENT = 1e-6
 MIN_VOLUME = 1e-9
+#: Vertices closer than this grid (mm) are merged.
+MERGE_TOL = 1e-6
 
 
 @dataclass
@@ -39,11 +43,18 @@ class LoadedMesh:
         mesh: the repaired trimesh.
         path: the file it came from.
         warnings: what was repaired or could not be repaired, one short sentence each.
+        volume: enclosed volume in mm^3 (closed bodies only for an open mesh); computed from
+            `mesh` when not given.
     """
 
     mesh: trimesh.Trimesh
     path: str
     warnings: list[str] = field(default_factory=list)
+    volume: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.volume is None:
+            self.volume = abs(float(self.mesh.volume))
 
 
 @dataclass
@@ -103,8 +114,8 @@ def _check_stl(data: bytes, shown: str) -> None:
     raise SlicerInputError("not an STL file (neither binary nor ASCII STL)", shown)
 
 
-def _read(path: Path, shown: str) -> trimesh.Trimesh:
-    """Read the file into an unprocessed Trimesh, or raise SlicerInputError."""
+def _read(path: Path, shown: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Read the file's raw triangles: (V, 3) vertices (mm) and (F, 3) faces, unprocessed."""
     if not path.exists():
         raise SlicerInputError("no such file", shown)
     if not path.is_file():
@@ -119,44 +130,126 @@ def _read(path: Path, shown: str) -> trimesh.Trimesh:
     ext = path.suffix.lower().lstrip(".")
     if ext == "stl":
         _check_stl(data, shown)
+        if len(data) >= 84 and 84 + 50 * struct.unpack("<I", data[80:84])[0] == len(data):
+            # a whole binary STL: trimesh's reader itself is fast, its generic load() is not
+            from trimesh.exchange.stl import load_stl_binary
+
+            raw = load_stl_binary(io.BytesIO(data))
+            return (np.asarray(raw["vertices"], dtype=np.float64),
+                    np.asarray(raw["faces"], dtype=np.int64))
     elif ext not in trimesh.available_formats():
         raise SlicerInputError(f"unknown mesh format '.{ext}' (use STL, OBJ or 3MF)", shown)
     try:
-        import io
-
         loaded = trimesh.load(io.BytesIO(data), file_type=ext, force="mesh", process=False)
-    except SlicerInputError:
-        raise
     except ModuleNotFoundError as err:
         raise SlicerInputError(f"cannot read .{ext}: trimesh needs the '{err.name}' package",
                                shown) from None
     except Exception as err:  # trimesh raises many exception types for broken files
-        reason = str(err).strip().splitlines()[0][:80] if str(err).strip() else ""
-        raise SlicerInputError(
-            f"cannot read as .{ext}: {err.__class__.__name__}{': ' + reason if reason else ''}",
-            shown) from None
+        text = str(err).strip()
+        reason = f": {text.splitlines()[0][:80]}" if text else ""
+        raise SlicerInputError(f"cannot read as .{ext}: {err.__class__.__name__}{reason}",
+                               shown) from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise SlicerInputError("not a mesh (no triangles in the file)", shown)
-    return loaded
+    return (np.asarray(loaded.vertices, dtype=np.float64),
+            np.asarray(loaded.faces, dtype=np.int64))
 
 
-def _edge_use(faces: NDArray[np.int64]) -> NDArray[np.int64]:
-    """How many facets use each distinct edge of `faces` (F, 3)."""
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    return np.asarray(counts, dtype=np.int64)
+def _merge_vertices(vertices: NDArray[np.float64], faces: NDArray[np.int64],
+                    tol: float = MERGE_TOL) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Merge vertices that fall on the same point of a `tol` (mm) grid; drop unused ones."""
+    q = np.round(vertices / tol).astype(np.int64)
+    order = np.lexsort(q.T[::-1])
+    qs = q[order]
+    new = np.ones(len(q), dtype=bool)
+    new[1:] = (qs[1:] != qs[:-1]).any(axis=1)
+    ids = np.cumsum(new) - 1
+    remap = np.empty(len(q), dtype=np.int64)
+    remap[order] = ids
+    merged = vertices[order[new]]
+    used = np.zeros(len(merged), dtype=bool)
+    f = remap[faces]
+    used[f.ravel()] = True
+    if not used.all():
+        compact = np.cumsum(used) - 1
+        merged, f = merged[used], compact[f]
+    return merged, f
 
 
-def _open_edges(faces: NDArray[np.int64]) -> int:
-    """Number of edges of `faces` (F, 3) used by one facet only."""
-    return int((_edge_use(faces) == 1).sum()) if len(faces) else 0
+def _edge_keys(faces: NDArray[np.int64], n: int) -> NDArray[np.int64]:
+    """(3F,) key of each facet's undirected edges (lo * n + hi), edge i = corners i, i+1."""
+    a = faces.ravel()
+    b = faces[:, [1, 2, 0]].ravel()
+    return np.minimum(a, b) * n + np.maximum(a, b)
 
 
-def _repair(mesh: trimesh.Trimesh, shown: str) -> tuple[trimesh.Trimesh, list[str]]:
-    """Merge, clean and orient the mesh; return it and the warnings."""
+def _edge_counts(faces: NDArray[np.int64], n: int) -> tuple[int, int]:
+    """(open edges, non-manifold edges) of `faces` over `n` vertices."""
+    if len(faces) == 0:
+        return 0, 0
+    _, counts = np.unique(_edge_keys(faces, n), return_counts=True)
+    return int((counts == 1).sum()), int((counts > 2).sum())
+
+
+def _consistent_winding(faces: NDArray[np.int64], n: int) -> bool:
+    """Whether no directed manifold edge is used twice (neighbours traverse their shared edge
+    in opposite directions)."""
+    keys = _edge_keys(faces, n)
+    _, inverse, uses = np.unique(keys, return_inverse=True, return_counts=True)
+    manifold = uses[inverse.ravel()] == 2  # a non-manifold edge has no consistent winding
+    directed = (faces.ravel() * n + faces[:, [1, 2, 0]].ravel())[manifold]
+    return len(np.unique(directed)) == len(directed)
+
+
+def _signed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
+    """Signed enclosed volume (mm^3), positive for outward-facing facets of a closed mesh."""
+    t = vertices[faces] - vertices.mean(axis=0)
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+def _closed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64],
+                   warnings: list[str]) -> float:
+    """Volume of an open mesh (mm^3): its closed bodies, plus open ones that hole-filling
+    closes; a loose open surface (no inside) counts nothing."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(vertices)
+    keys = _edge_keys(faces, n)
+    _, edge_id, uses = np.unique(keys, return_inverse=True, return_counts=True)
+    edge_id = edge_id.ravel()
+    # bodies: facets joined across manifold edges (two facets), as trimesh's split does
+    manifold = uses[edge_id] == 2
+    face_of = np.repeat(np.arange(len(faces)), 3)[manifold]
+    order = np.argsort(edge_id[manifold], kind="stable")
+    pairs = face_of[order].reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(faces), len(faces)))
+    n_bodies, body = connected_components(graph, directed=False)
+    total = 0.0
+    ignored = 0
+    for b in range(n_bodies):
+        fb = faces[body == b]
+        if _edge_counts(fb, n)[0] == 0:
+            total += abs(_signed_volume(vertices, fb))
+            continue
+        part = trimesh.Trimesh(vertices=vertices, faces=fb, process=False)
+        part.remove_unreferenced_vertices()
+        with contextlib.suppress(Exception):  # fill_holes is best effort
+            part.fill_holes()
+        if part.is_watertight:
+            total += abs(float(part.volume))
+        else:
+            ignored += len(fb)
+    if ignored:
+        warnings.append(f"ignored {ignored} facets of open surfaces that enclose no volume")
+    return total
+
+
+def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
+            shown: str) -> tuple[trimesh.Trimesh, float, list[str]]:
+    """Merge, clean and orient the triangles; return the mesh, its volume and the warnings."""
     warnings: list[str] = []
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0 or len(vertices) == 0:
         raise SlicerInputError("empty mesh: no facets", shown)
     if not np.isfinite(vertices).all():
@@ -164,59 +257,60 @@ def _repair(mesh: trimesh.Trimesh, shown: str) -> tuple[trimesh.Trimesh, list[st
     if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
         raise SlicerInputError("facets refer to vertices that do not exist", shown)
 
-    m = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-    m.merge_vertices()
-    n0 = len(m.faces)
-    tri = m.vertices[m.faces]
+    v, f = _merge_vertices(vertices, faces)
+    n = len(v)
+    same = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    tri = v[f]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    same = ((m.faces[:, 0] == m.faces[:, 1]) | (m.faces[:, 1] == m.faces[:, 2])
-            | (m.faces[:, 0] == m.faces[:, 2]))
     flat = (area <= MIN_FACET_AREA) & ~same
     keep = ~same & ~flat
-    if flat.any() and _open_edges(m.faces[keep]) > _open_edges(m.faces[~same]):
+    if flat.any() and _edge_counts(f[keep], n)[0] > _edge_counts(f[~same], n)[0]:
         # zero-area facets with three distinct corners close T-junctions: slicing needs them
         keep = ~same
         warnings.append(f"kept {int(flat.sum())} zero-area facets that close the mesh")
-    m.update_faces(keep)
-    dropped = n0 - int(keep.sum())
-    if dropped:
-        warnings.append(f"dropped {dropped} zero-area facets")
-    n1 = len(m.faces)
-    m.update_faces(m.unique_faces())
-    if len(m.faces) < n1:
-        warnings.append(f"dropped {n1 - len(m.faces)} duplicate facets")
-    m.remove_unreferenced_vertices()
-    if len(m.faces) == 0:
+    if (~keep).any():
+        warnings.append(f"dropped {int((~keep).sum())} zero-area facets")
+    f = f[keep]
+    if len(f) == 0:
         raise SlicerInputError("no usable facets (all have zero area)", shown)
+    # duplicate facets (the same three corners in any order)
+    sf = np.sort(f, axis=1)
+    if n < 2_000_000:  # one int64 key per facet
+        _, first = np.unique((sf[:, 0] * n + sf[:, 1]) * n + sf[:, 2], return_index=True)
+    else:
+        _, first = np.unique(sf, axis=0, return_index=True)
+    if len(first) < len(f):
+        warnings.append(f"dropped {len(f) - len(first)} duplicate facets")
+        f = f[np.sort(first)]
 
-    extent = m.vertices.max(axis=0) - m.vertices.min(axis=0)
+    extent = v.max(axis=0) - v.min(axis=0)
     if (extent < MIN_EXTENT).any():
         raise SlicerInputError("flat mesh: zero thickness, nothing to slice", shown)
 
-    consistent = bool(m.is_winding_consistent)
-    try:
-        trimesh.repair.fix_normals(m, multibody=True)
-    except Exception:  # fix_normals needs a graph library; a failure only costs the repair
-        warnings.append("could not fix facet orientation")
+    n_open, n_bad = _edge_counts(f, n)
+    consistent = _consistent_winding(f, n)
+    volume = _signed_volume(v, f)
+    mesh = trimesh.Trimesh(vertices=v, faces=f, process=False)
     if not consistent:
-        if m.is_winding_consistent:
-            warnings.append("fixed inconsistent facet winding")
-        else:
-            warnings.append("facet winding is inconsistent and could not be fixed")
-    if not m.is_watertight:
-        counts = _edge_use(m.faces)
-        open_edges = int((counts == 1).sum())
-        non_manifold = int((counts > 2).sum())
-        warnings.append(
-            f"mesh is not watertight ({open_edges} open edges, {non_manifold} non-manifold "
-            "edges); slicing it anyway")
-    volume = float(m.volume)
-    if m.is_watertight and volume < 0:
-        m.invert()
+        with contextlib.suppress(Exception):  # a failed repair costs the repair only
+            trimesh.repair.fix_normals(mesh, multibody=True)
+        fixed = _consistent_winding(np.asarray(mesh.faces, dtype=np.int64), n)
+        warnings.append("fixed inconsistent facet winding" if fixed
+                        else "facet winding is inconsistent and could not be fixed")
+        volume = _signed_volume(v, np.asarray(mesh.faces, dtype=np.int64))
+    if n_open == 0 and volume < 0:
+        # inside out as a whole (nested shells keep their relative orientation)
+        mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(mesh.faces)[:, ::-1], process=False)
         volume = -volume
+        warnings.append("turned the mesh's facets outwards (it was inside out)")
+    if n_open or n_bad:
+        warnings.append(f"mesh is not watertight ({n_open} open edges, {n_bad} non-manifold "
+                        "edges); slicing it anyway")
+    if n_open:
+        volume = _closed_volume(v, np.asarray(mesh.faces, dtype=np.int64), warnings)
     if not abs(volume) > MIN_VOLUME:
         raise SlicerInputError("zero volume: the mesh encloses nothing to print", shown)
-    return m, warnings
+    return mesh, abs(volume), warnings
 
 
 def load_mesh(path: str | Path) -> LoadedMesh:
@@ -227,9 +321,9 @@ def load_mesh(path: str | Path) -> LoadedMesh:
             NaN coordinates; a mesh with zero thickness or volume.
     """
     shown = str(path)
-    raw = _read(Path(path), shown)
-    mesh, warnings = _repair(raw, shown)
-    return LoadedMesh(mesh=mesh, path=shown, warnings=warnings)
+    vertices, faces = _read(Path(path), shown)
+    mesh, volume, warnings = _repair(vertices, faces, shown)
+    return LoadedMesh(mesh=mesh, path=shown, warnings=warnings, volume=volume)
 
 
 def place(loaded: LoadedMesh, profile: Profile) -> PlacedMesh:
@@ -250,6 +344,6 @@ def place(loaded: LoadedMesh, profile: Profile) -> PlacedMesh:
     return PlacedMesh(
         mesh=m, vertices=vertices, faces=faces,
         centre_xy=np.array([float(cx), float(cy)]),
-        volume=abs(float(m.volume)), warnings=list(loaded.warnings), bbox=bbox,
+        volume=float(loaded.volume or 0.0), warnings=list(loaded.warnings), bbox=bbox,
         path=loaded.path,
     )
