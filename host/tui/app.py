@@ -62,8 +62,11 @@ class DashboardApp(App[None]):
     ]
 
     def __init__(self, url: str | None, key: str | None = None, *, poll_interval: float = 1.0,
-                 sample_interval: float = 1.0) -> None:
+                 sample_interval: float = 1.0, intro: list[str] | None = None,
+                 exit_when_done: str | None = None) -> None:
         super().__init__()
+        self.intro = list(intro or [])
+        self.exit_when_done = exit_when_done
         self.url = url.rstrip("/") if url else None
         self.key = key
         self.poll_interval = poll_interval
@@ -74,6 +77,8 @@ class DashboardApp(App[None]):
         self.console_history: list[tuple[str, str]] = []
         self.status_count = 0  # status answers applied (tests wait on it)
         self._preview_key: tuple[Any, int] | None = None
+        self._logged_state: str | None = None
+        self._logged_jobs: dict[Any, str] = {}
 
     # --- layout -----------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -97,6 +102,8 @@ class DashboardApp(App[None]):
     def on_mount(self) -> None:
         """Start the link to the daemon and the graph's clock."""
         self.set_interval(self.sample_interval, self._sample)
+        for line in self.intro:
+            self.events_log.add("ui", line)
         if self.url is None:
             self.query_one("#status", StatusBar).set_link(False, "no daemon URL")
             return
@@ -147,6 +154,8 @@ class DashboardApp(App[None]):
                 while True:
                     await asyncio.sleep(self.poll_interval)
                     self.apply_status(await self.client.status())
+                    if self.exit_when_done:
+                        await self._check_done(self.exit_when_done)
             except (DaemonUnreachable, DaemonError) as err:
                 self.set_link(False, "daemon stopped answering"
                               if isinstance(err, DaemonUnreachable) else str(err))
@@ -154,6 +163,16 @@ class DashboardApp(App[None]):
                 listener.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await listener
+
+    async def _check_done(self, name: str) -> None:
+        """With `exit_when_done`: quit once the job named `name` has ended (1 unless done)."""
+        assert self.client is not None
+        for job in await self.client.jobs():
+            if name in str(job.get("name") or "") or name in str(job.get("file") or ""):
+                state = job.get("state")
+                if state in ("done", "failed", "cancelled", "interrupted"):
+                    self.exit(return_code=0 if state == "done" else 1,
+                              message=f"{name}: {state} {job.get('reason') or ''}".strip())
 
     async def _listen(self) -> None:
         """Read the event WebSocket; reconnect after a pause if it closes."""
@@ -185,14 +204,12 @@ class DashboardApp(App[None]):
 
     def show_view(self, view: StatusView) -> None:
         """Show a status view in every panel."""
-        old = self.status_view
         self.status_view = view
         self.query_one("#status", StatusBar).set_view(view)
         self.query_one("#temps", TemperaturePanel).show(view.hotend, view.bed)
         self.query_one("#job", JobPanel).show(view.job)
         self.query_one("#queue", QueueTable).show(view.queue)
-        if old.printer_state != view.printer_state and self.status_count > 0:
-            self.events_log.add("state", f"printer {old.printer_state} -> {view.printer_state}")
+        self._note_state(view.printer_state)
         self._update_preview(view)
 
     def handle_event(self, event: dict[str, Any]) -> None:
@@ -232,20 +249,36 @@ class DashboardApp(App[None]):
                                 "warning" if level == "warning" else "log", text, when)
         elif kind == "state":
             state = data.get("state")
-            reason = data.get("reason") or data.get("message")
-            text = f"printer {state}" + (f": {reason}" if reason else "")
-            self.events_log.add("error" if state == "error" else "state", text, when)
+            reason = data.get("reason") or data.get("message") or data.get("error")
+            if isinstance(state, str):
+                self._note_state(state, str(reason or ""), when)
             self.refresh_soon()
         elif kind == "job":
             ident = data.get("id")
             name = data.get("name") or data.get("file") or ""
-            text = f"#{ident} {name}: {data.get('state')}"
-            if data.get("reason"):
-                text += f" ({data['reason']})"
-            self.events_log.add("error" if data.get("state") == "failed" else "job", text, when)
+            state = str(data.get("state"))
+            if self._logged_jobs.get(ident) != state:
+                self._logged_jobs[ident] = state
+                text = f"#{ident} {name}: {state}"
+                if data.get("reason") and state not in ("printing", "slicing", "ready"):
+                    text += f" ({data['reason']})"
+                self.events_log.add("error" if state in ("failed", "interrupted") else "job",
+                                    text, when)
             self.refresh_soon()
         elif kind == "queue":
             self.refresh_soon()
+
+    def _note_state(self, state: str, reason: str = "", when: float | None = None) -> None:
+        """Log a printer state change once, whether a poll or an event saw it first."""
+        if state == self._logged_state or state == "unknown":
+            return
+        before = self._logged_state
+        self._logged_state = state
+        if before is None:
+            self.events_log.add("state", f"printer {state}", when)
+            return
+        text = f"printer {before} -> {state}" + (f": {reason}" if reason else "")
+        self.events_log.add("error" if state == "error" else "state", text, when)
 
     def console_line(self, direction: str, text: str) -> None:
         """Keep a console line and show it if the console is open."""

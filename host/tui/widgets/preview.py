@@ -59,22 +59,34 @@ class LayerPreview(Widget):
         self.note = note
         self.refresh()
 
-    def _view(self, cols: int, rows: int, ix: int, iy: int, stretch: float) -> list[Text]:
+    def _stretch(self, cols: int, rows: int) -> float:
+        """Vertical exaggeration of the side view: fill its box up to 4x (a part is usually
+        much wider than its curvature is tall), 1 when it already fills it."""
+        if self.current_layer is None:
+            return 1.0
+        below = [p for k, ps in self.cached.items() if k <= self.current_layer for p in ps]
+        x0, z0, x1, z1 = bounds(below, 0, 2)
+        if x1 - x0 <= 0 or z1 - z0 <= 0:
+            return 1.0
+        fit = ((rows * 4 - 1) / (z1 - z0)) / ((cols * 2 - 1) / (x1 - x0))
+        return float(min(4.0, max(1.0, int(fit * 2) / 2)))
+
+    def _view(self, cols: int, rows: int, side: bool, stretch: float = 1.0) -> list[Text]:
         canvas = BrailleCanvas(cols, rows)
         if self.current_layer is None:
             return [Text(r) for r in canvas.rows_text()]
         current = self.cached.get(self.current_layer, [])
-        if ix == 0 and iy == 1:  # top view: the current layer, scaled to every layer's XY extent
+        if not side:  # top view: the current layer, scaled to every layer's XY extent
             box = bounds((p for ps in self.cached.values() for p in ps), 0, 1)
             proj = Projector(box, canvas)
             draw_paths(canvas, current, proj, 0, 1, tag=1)
         else:  # side view: every fetched layer up to the current one, current on top
             below = [k for k in sorted(self.cached) if k <= self.current_layer]
-            box = bounds((p for k in below for p in self.cached[k]), ix, iy)
+            box = bounds((p for k in below for p in self.cached[k]), 0, 2)
             proj = Projector(box, canvas, stretch_v=stretch)
             for k in below:
                 tag = 1 if k == self.current_layer else 0
-                draw_paths(canvas, self.cached[k], proj, ix, iy, tag=tag)
+                draw_paths(canvas, self.cached[k], proj, 0, 2, tag=tag)
         out = []
         for r, row in enumerate(canvas.rows_text()):
             t = Text(no_wrap=True)
@@ -85,23 +97,26 @@ class LayerPreview(Widget):
         return out
 
     def render(self) -> RenderableType:
-        """Two views side by side (wide) or stacked (narrow), with a caption line."""
+        """Top and side view side by side (stacked when very narrow), under a caption."""
         width, height = self.content_size.width, self.content_size.height
         if self.current_layer is None or width < 8 or height < 3:
             return Text(self.note, style="dim")
         n = f" of {self.layer_count}" if self.layer_count else ""
-        caption = Text.assemble((f"layer {self.current_layer + 1}{n}", "bold"),
-                                ("  top view · side view (x-z)", "dim"), no_wrap=True,
-                                overflow="ellipsis")
         rows = height - 1
-        if width >= 2 * rows * 2:  # wide: side by side
+        if width >= 30:
             half = (width - 1) // 2
-            top = self._view(half, rows, 0, 1, 1.0)
-            side = self._view(width - 1 - half, rows, 0, 2, 1.0)
+            stretch = self._stretch(width - 1 - half, rows)
+            top = self._view(half, rows, side=False)
+            side = self._view(width - 1 - half, rows, side=True, stretch=stretch)
             lines = [Text.assemble(a, Text("│", "dim"), b) for a, b in zip(top, side, strict=True)]
-        else:  # narrow: stacked
+        else:
             top_rows = max(1, rows * 2 // 3)
-            top = self._view(width, top_rows, 0, 1, 1.0)
-            side = self._view(width, rows - top_rows, 0, 2, 1.0)
+            stretch = self._stretch(width, rows - top_rows)
+            top = self._view(width, top_rows, side=False)
+            side = self._view(width, rows - top_rows, side=True, stretch=stretch)
             lines = [*top, *side]
+        z = "" if stretch == 1.0 else f", z x{stretch:g}"
+        caption = Text.assemble((f"layer {self.current_layer + 1}{n}", "bold"),
+                                (f"  top │ side (x-z{z})", "dim"), no_wrap=True,
+                                overflow="ellipsis")
         return Group(caption, *lines)
