@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .subdivide import unique_edges
 from .surfaces import Surface
 
 IntArray = NDArray[np.int64]
@@ -69,16 +68,18 @@ def _pairs(lo: FloatArray, hi: FloatArray, planes: FloatArray) -> tuple[IntArray
     return facet, plane.astype(np.int64)
 
 
-def _edge_points(vertices: FloatArray, w: FloatArray, edges: IntArray, edge: IntArray,
-                 p: FloatArray, surface: Surface | None, iterations: int = 4) -> FloatArray:
+def _edge_points(vertices: FloatArray, w: FloatArray, edges: IntArray, p: FloatArray,
+                 surface: Surface | None, iterations: int = 6,
+                 residual: float = 1e-10) -> FloatArray:
     """Where each edge meets its plane: (n, 3) points.
 
-    The edge runs from vertex edges[e, 0] to edges[e, 1]; w is z - S at the vertices. The linear
-    root of the sheared edge starts a safeguarded Newton iteration on the true function
-    g(t) = z(t) - S(x(t), y(t)) - p, bracketed by the sign change at the edge's ends.
+    Edge i runs from vertex edges[i, 0] to edges[i, 1] (n, 2); w is z - S at the vertices.
+    The linear root of the sheared edge starts a safeguarded Newton iteration on the true function
+    g(t) = z(t) - S(x(t), y(t)) - p, bracketed by the sign change at the edge's ends, until
+    |g| <= `residual` mm everywhere (or `iterations` steps).
     """
-    a = edges[edge, 0]
-    b = edges[edge, 1]
+    a = edges[:, 0]
+    b = edges[:, 1]
     wa = w[a]
     wb = w[b]
     dw = wb - wa
@@ -96,6 +97,8 @@ def _edge_points(vertices: FloatArray, w: FloatArray, edges: IntArray, edge: Int
             x = va[:, 0] + t * d[:, 0]
             y = va[:, 1] + t * d[:, 1]
             g = va[:, 2] + t * d[:, 2] - surface.height(x, y) - p
+            if float(np.abs(g).max()) <= residual:
+                break
             gx, gy = surface.gradient(x, y)
             dg = d[:, 2] - gx * d[:, 0] - gy * d[:, 1]
             below = (g < 0.0) == rising
@@ -196,24 +199,37 @@ def intersect(vertices: FloatArray, faces: IntArray, surface: Surface | None,
     facet, plane = _pairs(fw.min(axis=1), fw.max(axis=1), planes)
     if len(facet) == 0:
         return empty
-    edges, face_edges = unique_edges(faces)
     p = planes[plane]
     below = fw[facet] < p[:, None]  # (S, 3) half-open: on the plane counts as above
     below_next = np.roll(below, -1, axis=1)  # corner i+1 of edge i
     down = ~below & below_next  # edge i goes from above to below: the segment starts there
     up = below & ~below_next
-    fe = face_edges[facet]
+    corners = faces[facet]
     rows = np.arange(len(facet))
-    start_edge = fe[rows, np.argmax(down, axis=1)]
-    end_edge = fe[rows, np.argmax(up, axis=1)]
+    i_start = np.argmax(down, axis=1)
+    i_end = np.argmax(up, axis=1)
+    nxt_corner = (np.arange(3) + 1) % 3
+    sa, sb = corners[rows, i_start], corners[rows, nxt_corner[i_start]]
+    ea, eb = corners[rows, i_end], corners[rows, nxt_corner[i_end]]
+    # an edge is named by its vertices, smaller first, so both its facets agree exactly
+    edges = np.stack([np.minimum(sa, sb), np.maximum(sa, sb)], axis=1)
+    end_edges = np.stack([np.minimum(ea, eb), np.maximum(ea, eb)], axis=1)
+    n_v = len(vertices)
     n_planes = len(planes)
-    start_key = start_edge * n_planes + plane
-    end_key = end_edge * n_planes + plane
+    start_key = edges[:, 0] * n_v + edges[:, 1]
+    end_key = end_edges[:, 0] * n_v + end_edges[:, 1]
+    if n_v * n_v * n_planes < 2**62:
+        start_key = start_key * n_planes + plane
+        end_key = end_key * n_planes + plane
+    else:  # renumber the edges in use so that (edge, plane) fits one int64
+        both, inv = np.unique(np.concatenate([start_key, end_key]), return_inverse=True)
+        start_key = inv[:len(facet)] * n_planes + plane
+        end_key = inv[len(facet):] * n_planes + plane
+        del both
 
     nxt = _chain(start_key, end_key)
     order, bounds, closed = _order_paths(nxt)
-    start_pts = _edge_points(vertices, w, edges, start_edge[order], p[order], surface)
-    chain_of = np.repeat(np.arange(len(closed)), np.diff(bounds))
+    start_pts = _edge_points(vertices, w, edges[order], p[order], surface)
     ring_plane = plane[order[bounds[:-1]]]
 
     warnings: list[str] = []
@@ -224,8 +240,7 @@ def intersect(vertices: FloatArray, faces: IntArray, surface: Surface | None,
     # closes and drop the rest.
     tails = order[bounds[1:] - 1]
     open_ids = np.flatnonzero(~closed)
-    tail_pts = _edge_points(vertices, w, edges, end_edge[tails[open_ids]], p[tails[open_ids]],
-                            surface)
+    tail_pts = _edge_points(vertices, w, end_edges[tails[open_ids]], p[tails[open_ids]], surface)
     pieces: list[FloatArray] = []
     starts = [0]
     planes_out: list[int] = []
@@ -255,7 +270,6 @@ def intersect(vertices: FloatArray, faces: IntArray, surface: Surface | None,
     if n_dropped:
         warnings.append(f"dropped {n_dropped} open section chains that do not close "
                         "(the mesh has holes or loose surfaces)")
-    del chain_of
     points = np.concatenate(pieces) if pieces else np.zeros((0, 3))
     return Rings(points, np.asarray(starts, dtype=np.int64),
                  np.asarray(planes_out, dtype=np.int64), np.asarray(closed_out, dtype=bool),

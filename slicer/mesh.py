@@ -197,8 +197,8 @@ def _consistent_winding(faces: NDArray[np.int64], n: int) -> bool:
     keys = _edge_keys(faces, n)
     _, inverse, uses = np.unique(keys, return_inverse=True, return_counts=True)
     manifold = uses[inverse.ravel()] == 2  # a non-manifold edge has no consistent winding
-    directed = (faces.ravel() * n + faces[:, [1, 2, 0]].ravel())[manifold]
-    return len(np.unique(directed)) == len(directed)
+    directed = np.sort((faces.ravel() * n + faces[:, [1, 2, 0]].ravel())[manifold])
+    return not bool((directed[1:] == directed[:-1]).any())
 
 
 def _signed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> float:

@@ -60,14 +60,18 @@ def unique_edges(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[n
 
 
 def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy: float,
-           max_rounds: int = 16) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+           max_rounds: int = 24) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Bisect every edge longer than `max_edge_xy` in XY (mm) until none is left.
+
+    A facet whose three edges are short enough is final: it is never touched again (a facet
+    only splits an edge that is too long, and both facets of that edge see it so). Each round
+    therefore only works on the facets still too large.
 
     Args:
         vertices: (V, 3) mm.
         faces: (F, 3) int64, counter-clockwise seen from outside.
         max_edge_xy: longest allowed XY edge length, mm (math.inf: nothing to do).
-        max_rounds: safety bound on bisection rounds (each round at least halves the longest).
+        max_rounds: safety bound on bisection rounds.
 
     Returns:
         (V', 3) vertices (the originals first, then the midpoints) and (F', 3) faces with the
@@ -75,26 +79,41 @@ def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy:
     """
     if not math.isfinite(max_edge_xy) or len(faces) == 0:
         return vertices, faces
+    chunks_v = [vertices]
+    n_verts = len(vertices)
     verts = vertices
     tris = faces
+    final: list[NDArray[np.int64]] = []
     for _ in range(max_rounds):
-        edges, face_edges = unique_edges(tris)
-        d = verts[edges[:, 1], :2] - verts[edges[:, 0], :2]
-        split = np.hypot(d[:, 0], d[:, 1]) > max_edge_xy
-        if not split.any():
+        corner = verts[tris][:, :, :2]  # (F, 3, 2)
+        d = np.roll(corner, -1, axis=1) - corner  # edge i: corner i -> i+1
+        long = np.hypot(d[..., 0], d[..., 1]) > max_edge_xy
+        active = long.any(axis=1)
+        final.append(tris[~active])
+        tris, long = tris[active], long[active]
+        if len(tris) == 0:
             break
-        mid_index = np.full(len(edges), -1, dtype=np.int64)
-        n_split = int(split.sum())
-        mid_index[split] = len(verts) + np.arange(n_split)
-        mids = 0.5 * (verts[edges[split, 0]] + verts[edges[split, 1]])
-        verts = np.concatenate([verts, mids])
-        local = np.concatenate([tris, mid_index[face_edges]], axis=1)  # (F, 6)
-        marks = split[face_edges]
-        pattern = marks[:, 0] * 1 + marks[:, 1] * 2 + marks[:, 2] * 4
+        a = tris[long]
+        b = np.roll(tris, -1, axis=1)[long]
+        lo = np.minimum(a, b)
+        hi = np.maximum(a, b)
+        ukey, inv = np.unique(lo * n_verts + hi, return_inverse=True)
+        ulo = ukey // n_verts
+        uhi = ukey % n_verts
+        mids = 0.5 * (verts[ulo] + verts[uhi])
+        mid_index = np.full(tris.shape, -1, dtype=np.int64)
+        mid_index[long] = n_verts + inv.ravel()
+        chunks_v.append(mids)
+        n_verts += len(mids)
+        verts = np.concatenate(chunks_v) if len(chunks_v) > 1 else chunks_v[0]
+        chunks_v = [verts]
+        local = np.concatenate([tris, mid_index], axis=1)  # (F, 6): a, b, c, mab, mbc, mca
+        pattern = long[:, 0] * 1 + long[:, 1] * 2 + long[:, 2] * 4
         pieces = []
         for p, templates in _TEMPLATES.items():
             sel = local[pattern == p]
             if len(sel):
                 pieces.extend(sel[:, list(t)] for t in templates)
         tris = np.concatenate(pieces)
-    return verts, tris
+    final.append(tris)
+    return verts, np.concatenate(final)
