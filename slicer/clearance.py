@@ -15,10 +15,15 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
+from .head import HeadModel
+from .heightmap import Samples
 from .profile import Profile
 from .surfaces import Surface
 from .toolpath import Toolpath
+
+FloatArray = NDArray[np.float64]
 
 #: Default collision tolerance: material may stand this far (mm) above the head's underside.
 DEFAULT_TOLERANCE = 0.05
@@ -101,32 +106,162 @@ class CheckReport:
         return out
 
 
+#: Largest XY spacing (mm) of the test points along a move (travel and extrusion).
+TEST_SPACING = 0.5
+#: Fine heightmap cell (mm); material samples are laid at half of it.
+CELL = 0.25
+
+
+def upward_curvature(surface: Surface) -> float:
+    """An upper bound (1/mm) on the surface's second derivative along any XY direction, signed:
+    the rise of S over a distance r from p is at most |grad S(p)| r + this * r^2 / 2."""
+    from .surfaces import Planar, Quadratic
+
+    if isinstance(surface, Planar):
+        return 0.0
+    if isinstance(surface, Quadratic):
+        return 2.0 * max(surface.A, surface.B, 0.0)
+    return float(surface.max_second_derivative)
+
+
+def move_groups(toolpath: Toolpath) -> NDArray[np.int64]:
+    """(N-1,) group index of each move: runs of consecutive moves with the same layer."""
+    if toolpath.n_moves == 0:
+        return np.zeros(0, dtype=np.int64)
+    change = np.r_[True, np.diff(toolpath.layer) != 0]
+    return np.cumsum(change).astype(np.int64) - 1
+
+
+def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, material: Samples,
+                      groups: NDArray[np.int64]) -> FloatArray:
+    """An upper bound (mm) on each test point's interference with the head's parts (not the
+    gantry), from the surface alone: the closed-form first filter.
+
+    With g = z - S(x, y) the height above the surface family, material at q stands at most
+    G + S(q), G the largest g of material printed up to the point's layer near it (3 x 3 tiles
+    of the head's radius), and S(q) - S(p) <= |grad S(p)| r + k r^2 / 2 (k from
+    :func:`upward_curvature`). So the interference is at most
+    ``max_r (|grad S(p)| r + k r^2 / 2 - u(r)) + G - g(p)``, checked at the underside's
+    breakpoints (the bound is convex between them). For a uniform slope this is the slope
+    against the limiting angle; at the block radius the rise against the block height.
+
+    Returns:
+        (T,) bound per test sample; -inf where no material is near.
+    """
+    if len(tests.xyz) == 0:
+        return np.zeros(0)
+    g_test = tests.xyz[:, 2] - surface.height(tests.xyz[:, 0], tests.xyz[:, 1])
+    gx, gy = surface.gradient(tests.xyz[:, 0], tests.xyz[:, 1])
+    slope = np.hypot(gx, gy)
+    k = upward_curvature(surface)
+    rs, us = head.breakpoints()
+    rise = slope[:, None] * rs[None, :] + 0.5 * k * rs[None, :] ** 2 - us[None, :]
+    shape_term = rise.max(axis=1)
+    if len(material.xyz) == 0:
+        return np.full(len(tests.xyz), -np.inf)
+    # G per (group, tile): cumulative over groups, then the max over neighbouring tiles
+    tile = max(head.radius, 1.0)
+    allxy = np.concatenate([tests.xyz[:, :2], material.xyz[:, :2]])
+    lo = allxy.min(axis=0) - tile
+    nt = np.floor((allxy.max(axis=0) - lo) / tile).astype(np.int64) + 2
+    n_groups = int(groups.max()) + 1 if groups.size else 1
+
+    def tile_of(xy: FloatArray) -> NDArray[np.int64]:
+        t = np.floor((xy - lo) / tile).astype(np.int64)
+        return np.asarray(t[:, 0] * nt[1] + t[:, 1], dtype=np.int64)
+
+    g_mat = material.xyz[:, 2] - surface.height(material.xyz[:, 0], material.xyz[:, 1])
+    table = np.full((n_groups, int(nt[0] * nt[1])), -np.inf)
+    np.maximum.at(table, (groups[material.move], tile_of(material.xyz[:, :2])), g_mat)
+    table = np.maximum.accumulate(table, axis=0).reshape(n_groups, int(nt[0]), int(nt[1]))
+    padded = np.pad(table, ((0, 0), (1, 1), (1, 1)), constant_values=-np.inf)
+    near = np.full(table.shape, -np.inf)
+    for di in (0, 1, 2):
+        for dj in (0, 1, 2):
+            near = np.maximum(near, padded[:, di:di + table.shape[1], dj:dj + table.shape[2]])
+    near = near.reshape(n_groups, -1)
+    big = near[groups[tests.move], tile_of(tests.xyz[:, :2])]
+    return np.asarray(shape_term + big - g_test, dtype=float)
+
+
+def gantry_hits(head: HeadModel, tests: Samples, material: Samples,
+                tolerance: float) -> tuple[NDArray[np.int64], FloatArray]:
+    """Test points where material printed before them (anywhere on the bed) stands higher than
+    the gantry above the tip: (indices into tests, amounts in mm). Exact."""
+    if head.gantry is None or len(material.xyz) == 0 or len(tests.xyz) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    top = np.maximum.accumulate(material.xyz[:, 2])
+    idx = np.searchsorted(material.t, tests.t, side="left") - 1
+    before = np.where(idx >= 0, top[np.maximum(idx, 0)], -np.inf)
+    amount = before - tests.xyz[:, 2] - head.gantry
+    bad = np.flatnonzero(amount > tolerance)
+    return bad, amount[bad]
+
+
 def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
                    tolerance: float = DEFAULT_TOLERANCE) -> CheckReport:
     """Check every move of `toolpath` for head clearance and reach on `profile`.
 
+    Reach: every point inside the build volume; for arms, within the joint limits.
+    Clearance: test points every :data:`TEST_SPACING` mm along every move (travel included)
+    against the material printed before them, first by the closed form
+    (:func:`closed_form_bound`), then, where that cannot rule a collision out, exactly on the
+    heightmap (:func:`camber.slicer.heightmap.exact_check`); the gantry exactly everywhere.
+
     Args:
         toolpath: the job (points (N, 3) mm).
         profile: machine profile (head geometry, build volume, arm).
-        surface: the slicing surface the layers lie on (for the closed-form filters).
+        surface: the slicing surface the layers lie on (for the closed-form filter; any
+            surface gives a valid bound, a fitting one a tight bound).
         tolerance: allowed interference in mm.
     """
+    import time
+
+    from .heightmap import densify, exact_check
     from .reach import check_reach
 
+    t0 = time.perf_counter()
     violations = check_reach(toolpath, profile)
+    head = HeadModel.from_profile(profile)
     summary: dict[str, Any] = {
         "moves": int(toolpath.n_moves),
         "layers": int(np.unique(toolpath.layer[toolpath.layer >= 0]).size)
         if toolpath.n_moves else 0,
-        "violations": len(violations),
         "tolerance_mm": tolerance,
         "surface": surface.spec(),
+        "head_slope_limit_deg": round(head.uniform_slope_limit_deg(tolerance), 2),
     }
+    clearance: list[Violation] = []
+    if toolpath.n_moves:
+        groups = move_groups(toolpath)
+        ext = np.flatnonzero(toolpath.extruding)
+        material = densify(toolpath.points, ext, CELL / 2.0)
+        tests = densify(toolpath.points, np.arange(toolpath.n_moves), TEST_SPACING)
+        if len(ext):
+            gx, gy = surface.gradient(material.xyz[:, 0], material.xyz[:, 1])
+            summary["max_slope_deg"] = round(float(np.degrees(np.arctan(
+                np.hypot(gx, gy).max()))), 2)
+        bound = closed_form_bound(head, surface, tests, material, groups)
+        flagged = np.flatnonzero(bound > tolerance)
+        summary["test_points"] = len(tests.t)
+        summary["exact_points"] = int(flagged.size)
+        summary["exact_layers"] = int(np.unique(groups[tests.move[flagged]]).size)
+        hits = exact_check(head, material, tests, flagged, tolerance, cell=CELL)
+        part = head.part_name(np.minimum(hits.radius, head.radius))
+        clearance += merge_runs(tests.move[hits.index], hits.amount, tests.xyz[hits.index],
+                                toolpath, [head.name_of(int(i)) for i in part], "mm")
+        g_idx, g_amt = gantry_hits(head, tests, material, tolerance)
+        clearance += merge_runs(tests.move[g_idx], g_amt, tests.xyz[g_idx], toolpath,
+                                "gantry", "mm")
+    violations = sorted(violations + clearance, key=lambda v: (v.move, v.what))
+    summary["violations"] = len(violations)
+    summary["collisions"] = len(clearance)
+    summary["check_time_s"] = round(time.perf_counter() - t0, 3)
     return CheckReport(violations, summary)
 
 
 def merge_runs(moves: np.ndarray, amounts: np.ndarray, where: np.ndarray, toolpath: Toolpath,
-               what: str, unit: str, gap: int = 1) -> list[Violation]:
+               what: str | list[str], unit: str, gap: int = 1) -> list[Violation]:
     """Merge violating moves into one record per run of adjacent moves in one layer.
 
     Args:
@@ -134,7 +269,8 @@ def merge_runs(moves: np.ndarray, amounts: np.ndarray, where: np.ndarray, toolpa
         amounts: (M,) float how far each violates (mm or deg).
         where: (M, 3) float the worst point (mm) of each move.
         toolpath: the job (for layer numbers).
-        what: the name of the colliding part or limit.
+        what: the name of the colliding part or limit, or (M,) names per entry (a run is
+            then named after its worst entry).
         unit: "mm" or "deg".
         gap: moves whose indices differ by at most this belong to one run.
 
@@ -148,6 +284,7 @@ def merge_runs(moves: np.ndarray, amounts: np.ndarray, where: np.ndarray, toolpa
     where = np.asarray(where, dtype=float).reshape(-1, 3)
     order = np.lexsort((-amounts, moves))
     moves, amounts, where = moves[order], amounts[order], where[order]
+    names = [what] * len(moves) if isinstance(what, str) else [what[i] for i in order]
     if toolpath.n_moves:
         layers = toolpath.layer[np.clip(moves, 0, toolpath.n_moves - 1)].astype(np.int64)
     else:
@@ -166,6 +303,6 @@ def merge_runs(moves: np.ndarray, amounts: np.ndarray, where: np.ndarray, toolpa
     counts = np.bincount(run_id, weights=distinct.astype(float), minlength=n_runs).astype(int)
     return [
         Violation(int(layers[s]), float(where[w, 0]), float(where[w, 1]), float(where[w, 2]),
-                  what, float(amounts[w]), unit, int(moves[s]), int(c))
+                  names[w], float(amounts[w]), unit, int(moves[s]), int(c))
         for s, w, c in zip(starts, worst, counts, strict=True)
     ]
