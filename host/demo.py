@@ -104,7 +104,11 @@ class Demo:
     def __init__(self, folder: Path | None, keep: bool, time_scale: float,
                  say: Callable[[str], None] = print) -> None:
         self.own_folder = folder is None
-        self.folder = Path(tempfile.mkdtemp(prefix="camber-demo-")) if folder is None else folder
+        if folder is None:
+            self.folder = Path(tempfile.mkdtemp(prefix="camber-demo-"))
+        else:  # a fresh run folder inside it, so that runs one after another never mix
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            self.folder = folder / f"{stamp}-{os.getpid()}"
         self.keep = keep or not self.own_folder
         self.time_scale = time_scale
         self.say = say
@@ -242,12 +246,9 @@ def _find_job(jobs: list[dict[str, Any]], name: str) -> dict[str, Any] | None:
 def _job_line(job: dict[str, Any]) -> str:
     parts = [f"job #{job.get('id')} {job.get('name') or job.get('file')}: {job.get('state')}"]
     layer, count = job.get("layer"), job.get("layer_count")
-    if isinstance(layer, int) and isinstance(count, int) and count:
+    if isinstance(layer, int) and layer >= 0 and isinstance(count, int) and count:
         parts.append(f"layer {layer + 1} of {count}")
-    progress = job.get("progress")
-    if isinstance(progress, int | float) and job.get("state") in ("printing", "paused"):
-        parts.append(f"{progress * 100:.0f}%")
-    if job.get("reason"):
+    if job.get("reason") and job.get("state") in FINAL_STATES:
         parts.append(f"({job['reason']})")
     return " ".join(parts)
 

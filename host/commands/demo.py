@@ -21,8 +21,8 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--exit-when-done", action="store_true",
                    help="exit when the print ends: 0 when it completed, 1 with the reason if not")
     p.add_argument("--dir", metavar="DIR", default=None,
-                   help="the demo's folder (config, data, inbox); default a fresh temp folder, "
-                        "removed at the end")
+                   help="keep each run in a fresh folder DIR/<time>-<pid> (config, data, "
+                        "inbox, logs); default: a temp folder removed at the end")
     p.add_argument("--keep", action="store_true", help="keep the temp folder at the end")
     p.add_argument("--time-scale", type=float, default=DEFAULT_TIME_SCALE, metavar="F",
                    help=f"the simulator's time scale (default {DEFAULT_TIME_SCALE}; 0 = instant)")

@@ -235,6 +235,8 @@ class DashboardApp(App[None]):
                 for k in ("layer", "layer_count"):
                     if k in fields:
                         fields[k] = int(fields[k])
+                if "layer" in fields and fields["layer"] < 0:
+                    del fields["layer"]
                 if fields:
                     self.status_view = replace(self.status_view, job=replace(job, **fields))
                     self.query_one("#job", JobPanel).show(self.status_view.job)

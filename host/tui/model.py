@@ -26,6 +26,12 @@ def _int(v: Any) -> int | None:
     return None if n is None else int(n)
 
 
+def _layer(v: Any) -> int | None:
+    """A 0-based layer number; negative (before the first layer mark) reads as None."""
+    n = _int(v)
+    return None if n is None or n < 0 else n
+
+
 def _dict(v: Any) -> dict[str, Any]:
     return v if isinstance(v, dict) else {}
 
@@ -109,7 +115,7 @@ class StatusView:
                 id=djob.get("id", pjob.get("id")),
                 name=str(djob.get("name") or pjob.get("name") or djob.get("file") or "?"),
                 state=_str(djob.get("state")),
-                layer=_int(pick("layer")),
+                layer=_layer(pick("layer")),
                 layer_count=_int(pick("layer_count")),
                 progress=progress,
                 elapsed_s=_num(pjob.get("elapsed_s")),
