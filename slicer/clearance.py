@@ -199,7 +199,7 @@ def gantry_hits(head: HeadModel, tests: Samples, material: Samples,
 
 
 def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
-                   tolerance: float = DEFAULT_TOLERANCE) -> CheckReport:
+                   tolerance: float = DEFAULT_TOLERANCE, force_exact: bool = False) -> CheckReport:
     """Check every move of `toolpath` for head clearance and reach on `profile`.
 
     Reach: every point inside the build volume; for arms, within the joint limits.
@@ -214,6 +214,8 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
         surface: the slicing surface the layers lie on (for the closed-form filter; any
             surface gives a valid bound, a fitting one a tight bound).
         tolerance: allowed interference in mm.
+        force_exact: test every point on the heightmap, skipping the closed-form filter (for
+            tests that compare the two).
     """
     import time
 
@@ -242,7 +244,8 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
             summary["max_slope_deg"] = round(float(np.degrees(np.arctan(
                 np.hypot(gx, gy).max()))), 2)
         bound = closed_form_bound(head, surface, tests, material, groups)
-        flagged = np.flatnonzero(bound > tolerance)
+        flagged = np.flatnonzero(bound > tolerance) if not force_exact else np.arange(
+            len(tests.t))
         summary["test_points"] = len(tests.t)
         summary["exact_points"] = int(flagged.size)
         summary["exact_layers"] = int(np.unique(groups[tests.move[flagged]]).size)
