@@ -175,7 +175,7 @@ def _order_paths(nxt: IntArray) -> tuple[IntArray, IntArray, NDArray[np.bool_]]:
 
 
 def intersect(vertices: FloatArray, faces: IntArray, surface: Surface | None,
-              planes: FloatArray, gap_tol: float = 0.05) -> Rings:
+              planes: FloatArray, gap_tol: float = 1.0) -> Rings:
     """Cut a (refined) mesh by the surfaces z = S(x, y) + p_j and chain the loops.
 
     Args:

@@ -303,6 +303,19 @@ def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
         mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(mesh.faces)[:, ::-1], process=False)
         volume = -volume
         warnings.append("turned the mesh's facets outwards (it was inside out)")
+    if n_open:
+        filled = mesh.copy()
+        with contextlib.suppress(Exception):  # best effort: trimesh fills small holes only
+            filled.fill_holes()
+        if filled.is_watertight:
+            warnings.append(f"filled holes in the mesh ({n_open} open edges)")
+            mesh = filled
+            v = np.asarray(mesh.vertices, dtype=np.float64)
+            n_open, n_bad = _edge_counts(np.asarray(mesh.faces, dtype=np.int64), len(v))
+            volume = _signed_volume(v, np.asarray(mesh.faces, dtype=np.int64))
+            if volume < 0:
+                mesh.invert()
+                volume = -volume
     if n_open or n_bad:
         warnings.append(f"mesh is not watertight ({n_open} open edges, {n_bad} non-manifold "
                         "edges); slicing it anyway")

@@ -1,0 +1,387 @@
+"""Layers: offsets, exact intersection points and section regions against analytic parts.
+
+The reference regions are built independently of the slicer: for a prism (a part whose z-range
+over its footprint is [0, H]) the region at offset c is footprint ∩ {0 <= S + c <= H}, with the
+quadratic's level sets drawn as fine ellipses or strips by shapely.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely import affinity
+from shapely.geometry import MultiPolygon, Point, Polygon, box
+
+from camber.host.profiles import load as load_profile
+from camber.slicer.errors import SlicerInputError
+from camber.slicer.layers import (
+    Layer,
+    layer_offsets,
+    prepare,
+    section_rings,
+    slice_layers,
+)
+from camber.slicer.mesh import LoadedMesh, PlacedMesh, place
+from camber.slicer.profile import Profile
+from camber.slicer.surfaces import Planar, Quadratic, Surface
+
+H = 0.2
+PROFILE: Profile = load_profile("marlin-generic")
+CX, CY = PROFILE.bed_center
+BIG = box(-1000, -1000, 1000, 1000)
+
+
+def placed_of(mesh: trimesh.Trimesh) -> PlacedMesh:
+    return place(LoadedMesh(mesh, "generated"), PROFILE)
+
+
+def ellipse(A: float, B: float, x0: float, y0: float, q: float) -> Polygon:
+    """{|A| dx^2 + |B| dy^2 <= q} as a fine polygon (empty for q <= 0)."""
+    if q <= 0:
+        return Polygon()
+    circle = Point(0, 0).buffer(1.0, quad_segs=1024)
+    return affinity.translate(affinity.scale(circle, math.sqrt(q / abs(A)),
+                                             math.sqrt(q / abs(B)), origin=(0, 0)), x0, y0)
+
+
+def band(s: Quadratic, lo: float, hi: float) -> shapely.Geometry:
+    """{lo <= S(x, y) <= hi} within BIG, for A, B of one sign, or B = 0."""
+    A, B = s.A, s.B
+    if B == 0.0:
+        # strips in x: lo <= A dx^2 <= hi
+        a, b = sorted((lo / A, hi / A))
+        a = max(a, 0.0)
+        if b < a:
+            return Polygon()
+        outer = box(s.x0 - math.sqrt(b), -1000, s.x0 + math.sqrt(b), 1000)
+        inner = box(s.x0 - math.sqrt(a), -1000, s.x0 + math.sqrt(a), 1000)
+        return outer.difference(inner) if a > 0 else outer
+    assert A * B > 0
+    if A > 0:
+        below = ellipse(A, B, s.x0, s.y0, hi)  # S <= hi
+        above = BIG.difference(ellipse(A, B, s.x0, s.y0, lo))  # S >= lo
+    else:
+        below = BIG.difference(ellipse(A, B, s.x0, s.y0, -hi))
+        above = ellipse(A, B, s.x0, s.y0, -lo)
+    return below.intersection(above)
+
+
+def prism_region(footprint: shapely.Geometry, height: float, surface: Surface,
+                 c: float) -> shapely.Geometry:
+    """Section of a prism [0, height] over `footprint` by z = S + c."""
+    if isinstance(surface, Planar):
+        return footprint if 0 <= c < height else Polygon()
+    assert isinstance(surface, Quadratic)
+    return footprint.intersection(band(surface, -c, height - c))
+
+
+def check_prism(mesh: trimesh.Trimesh, footprint_local: shapely.Geometry, height: float,
+                surface: Surface, tol_area: float) -> list[Layer]:
+    """Slice a prism and compare every layer with the reference region."""
+    placed = placed_of(mesh)
+    shift = (CX - (mesh.bounds[0, 0] + mesh.bounds[1, 0]) / 2,
+             CY - (mesh.bounds[0, 1] + mesh.bounds[1, 1]) / 2)
+    footprint = affinity.translate(footprint_local, *shift)
+    layers = slice_layers(placed, surface, H)
+    assert layers, "no layers"
+    for layer in layers:
+        assert isinstance(layer.region, MultiPolygon)
+        assert layer.region.is_valid
+        ref = prism_region(footprint, height, surface, layer.offset - H / 2)
+        diff = layer.region.symmetric_difference(ref).area
+        assert diff <= tol_area, (layer.k, layer.offset, layer.region.area, ref.area, diff)
+    return layers
+
+
+QUADRATICS = [
+    Quadratic(-0.005, -0.005, CX, CY),  # dome (the benchmark's)
+    Quadratic(-0.02, 0.0, CX, CY),  # the paper's cylinder
+    Quadratic(0.004, 0.004, CX + 5, CY - 3),  # bowl, off centre
+    Quadratic(-0.01, -0.003, CX - 4, CY + 2),  # elliptic
+]
+
+
+@pytest.mark.parametrize("surface", [Planar(), *QUADRATICS], ids=lambda s: s.spec())
+def test_box_sections(surface: Surface) -> None:
+    m = trimesh.creation.box((40, 30, 10))
+    layers = check_prism(m, box(-20, -15, 20, 15), 10.0, surface, tol_area=0.25)
+    if isinstance(surface, Planar):
+        assert len(layers) == 50
+        assert all(layer.region.area == pytest.approx(1200.0, rel=1e-12) for layer in layers)
+
+
+@pytest.mark.parametrize("surface", [Planar(), QUADRATICS[0], QUADRATICS[1]],
+                         ids=lambda s: s.spec())
+def test_cylinder_sections(surface: Surface) -> None:
+    m = trimesh.creation.cylinder(radius=12, height=15, sections=96)
+    footprint = shapely.convex_hull(shapely.multipoints(m.vertices[:, :2]))
+    check_prism(m, footprint, 15.0, surface, tol_area=0.25)
+
+
+def _box_with_holes() -> tuple[trimesh.Trimesh, shapely.Geometry]:
+    block = trimesh.creation.box((40, 30, 8))
+    centres = [(-10.0, 0.0), (10.0, 4.0), (8.0, -8.0)]
+    holes = [trimesh.creation.cylinder(3.0, 20.0, sections=48,
+                                       transform=trimesh.transformations.translation_matrix(
+                                           (x, y, 0.0))) for x, y in centres]
+    part = trimesh.boolean.difference([block, *holes], engine="manifold")
+    footprint = box(-20, -15, 20, 15)
+    for h in holes:
+        footprint = footprint.difference(shapely.convex_hull(shapely.multipoints(h.vertices[:, :2])))
+    return part, footprint
+
+
+@pytest.mark.parametrize("surface", [Planar(), QUADRATICS[0], QUADRATICS[1]],
+                         ids=lambda s: s.spec())
+def test_box_with_holes_sections(surface: Surface) -> None:
+    part, footprint = _box_with_holes()
+    assert part.is_watertight
+    layers = check_prism(part, footprint, 8.0, surface, tol_area=0.25)
+    if isinstance(surface, Planar):
+        for layer in layers:
+            (poly,) = layer.region.geoms
+            assert len(poly.interiors) == 3
+
+
+def _ball_region_area(R: float, centre_z: float, a: float, c: float) -> float:
+    """Area of the section of the ball |p - (0, 0, centre_z)| <= R by z = c - a r^2 (dense
+    radial integration; the surface is centred on the ball's axis)."""
+    r = np.linspace(0.0, R, 400_001)
+    half = np.sqrt(np.maximum(R * R - r * r, 0.0))
+    z = c - a * r * r
+    inside = (z >= centre_z - half) & (z <= centre_z + half)
+    return float(np.trapezoid(2 * np.pi * r * inside, r))
+
+
+@pytest.mark.parametrize("a", [0.0, 0.005, 0.03])
+def test_sphere_sections(a: float) -> None:
+    """The mesh lies between the ball through its vertices and the ball touching its facets,
+    so its section does too (sections grow with the solid); 0.03 is nearly parallel to the
+    sphere's top, where the section's edge is most sensitive."""
+    R = 15.0
+    m = trimesh.creation.icosphere(subdivisions=5, radius=R)
+    placed = placed_of(m)
+    centre = placed.mesh.centroid
+    normals = placed.mesh.face_normals
+    r_in = float(np.min(np.einsum("ij,ij->i", placed.vertices[placed.faces[:, 0]] - centre,
+                                  normals)))
+    assert R - 0.01 < r_in < R
+    surface: Surface = Planar() if a == 0 else Quadratic(-a, -a, centre[0], centre[1])
+    layers = slice_layers(placed, surface, H)
+    tol = 1e-3  # the slicer's vertical tolerance
+    for layer in layers:
+        c = layer.offset - H / 2
+        lo = _ball_region_area(r_in - tol, centre[2], a, c)
+        hi = _ball_region_area(R + tol, centre[2], a, c)
+        assert lo - 0.01 <= layer.region.area <= hi + 0.01, layer.k
+    if a == 0:
+        assert len(layers) == round(2 * R / H)
+
+
+def test_torus_keeps_its_hole() -> None:
+    m = trimesh.creation.torus(major_radius=12, minor_radius=4, major_sections=64,
+                               minor_sections=32)
+    for surface in (Planar(), Quadratic(-0.004, -0.004, CX, CY)):
+        layers = slice_layers(placed_of(m), surface, H)
+        middle = [layer for layer in layers if 8 <= layer.k < len(layers) - 8]
+        assert middle
+        for layer in middle:
+            (poly,) = layer.region.geoms
+            assert len(poly.interiors) == 1
+            hole = Polygon(poly.interiors[0])
+            assert hole.contains(Point(CX, CY))  # the torus's hole, not a sliver
+            assert hole.area > math.pi * 6**2
+
+
+@pytest.mark.parametrize("name", ["sphere", "torus", "holes", "rotated"])
+def test_planar_agrees_with_trimesh_sections(name: str) -> None:
+    if name == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=4, radius=10)
+    elif name == "torus":
+        m = trimesh.creation.torus(major_radius=10, minor_radius=3)
+    elif name == "holes":
+        m = _box_with_holes()[0]
+    else:
+        m = trimesh.creation.box((20, 10, 6))
+        m.apply_transform(trimesh.transformations.euler_matrix(0.3, 0.5, 0.7))
+    placed = placed_of(m)
+    layers = slice_layers(placed, Planar(), H)
+    heights = [layer.offset - H / 2 for layer in layers]
+    sections = placed.mesh.section_multiplane(plane_origin=[0, 0, 0], plane_normal=[0, 0, 1],
+                                              heights=heights)
+    for layer, sec in zip(layers, sections, strict=True):
+        expected = 0.0 if sec is None else sum(p.area for p in sec.polygons_full)
+        assert layer.region.area == pytest.approx(expected, rel=1e-9, abs=1e-9), layer.k
+        n_holes = sum(len(p.interiors) for p in layer.region.geoms)
+        expected_holes = 0 if sec is None else sum(len(p.interiors) for p in sec.polygons_full)
+        assert n_holes == expected_holes
+
+
+def test_offsets_cover_the_part() -> None:
+    m = trimesh.creation.box((40, 30, 10))
+    placed = placed_of(m)
+    for surface in (Planar(), *QUADRATICS):
+        prepared = prepare(placed, surface)
+        offsets = layer_offsets(prepared.sheared, H)
+        # z - S over the whole part (its extremes may lie inside a facet): a dense grid over
+        # the bottom (z = 0) and top (z = 10) faces
+        gx, gy = np.meshgrid(np.linspace(CX - 20, CX + 20, 801), np.linspace(CY - 15, CY + 15, 601))
+        s = surface.height(gx, gy)
+        w_min, w_max = float((0.0 - s).min()), float((10.0 - s).max())
+        assert abs(offsets[0] - (w_min + H)) < 1e-3
+        assert np.allclose(np.diff(offsets), H)
+        assert offsets[-1] >= w_max - 1e-3 and offsets[-1] - H < w_max
+        layers = slice_layers(placed, surface, H)
+        assert [layer.k for layer in layers] == list(range(len(offsets)))
+        assert np.allclose([layer.offset for layer in layers], offsets)
+    with pytest.raises(SlicerInputError):
+        layer_offsets(np.array([0.0, 1.0]), 0.0)
+
+
+@pytest.mark.parametrize("surface", [QUADRATICS[0], Quadratic(-0.02, 0.0, CX, CY),
+                                     Quadratic(0.05, -0.03, CX + 3, CY)],
+                         ids=lambda s: s.spec())
+def test_points_lie_on_their_surface_and_on_the_part(surface: Quadratic) -> None:
+    m = trimesh.creation.icosphere(subdivisions=3, radius=12)
+    m.apply_translation((0, 0, 0))
+    placed = placed_of(m)
+    prepared = prepare(placed, surface)
+    offsets = layer_offsets(prepared.sheared, H) - H / 2
+    rings = section_rings(prepared, offsets)
+    assert rings.count > 0 and rings.closed.all()
+    pts = rings.points
+    plane = np.repeat(rings.plane, np.diff(rings.starts))
+    on_surface = pts[:, 2] - surface.height(pts[:, 0], pts[:, 1]) - offsets[plane]
+    assert np.abs(on_surface).max() < 1e-6  # 1 micron is 1e-3 mm
+    _, distance, _ = trimesh.proximity.closest_point(placed.mesh, pts)
+    assert distance.max() < 1e-6
+
+
+def test_closed_curve_inside_one_large_facet_is_found() -> None:
+    """A dome whose level curve is a small circle inside one big top facet, touching none of
+    its edges: without refining the facet it would be missed."""
+    m = trimesh.creation.box((60, 60, 10))
+    placed = placed_of(m)
+    v, f = placed.vertices, placed.faces
+    top = np.flatnonzero(np.all(v[f][:, :, 2] == 10.0, axis=1))[0]
+    tri = v[f[top]][:, :2]
+    edges = np.linalg.norm(np.roll(tri, -1, axis=0) - tri, axis=1)
+    opposite = np.roll(edges, -1)  # side opposite each corner
+    incentre = (opposite[:, None] * tri).sum(axis=0) / opposite.sum()
+    inradius = Polygon(tri).area * 2 / edges.sum()
+    a = 0.05
+    surface = Quadratic(-a, -a, float(incentre[0]), float(incentre[1]))
+    layers = slice_layers(placed, surface, H)
+    found = 0
+    for layer in layers:
+        c = layer.offset - H / 2
+        r2 = (c - 10.0) / a  # the circle S + c = 10 on the top facet
+        if not 0 < r2 < (0.6 * inradius) ** 2:
+            continue
+        holes = [Polygon(ring) for p in layer.region.geoms for ring in p.interiors]
+        inner = [hole for hole in holes if hole.distance(Point(incentre)) == 0]
+        assert len(inner) == 1, layer.k
+        assert inner[0].area == pytest.approx(math.pi * r2, rel=2e-3)
+        found += 1
+    assert found >= 3
+
+
+def test_vertices_and_facets_on_a_plane() -> None:
+    """A stepped block whose step lies exactly on a section plane: no crash, no gaps, the
+    section there is the part just below or just above the step."""
+    lower = trimesh.creation.box((30, 20, 1), transform=trimesh.transformations.translation_matrix(
+        (0, 0, 0.5)))
+    planes = layer_offsets(np.array([0.0, 6.0]), H) - H / 2
+    step = float(planes[12])
+    lower = trimesh.creation.box(bounds=[[-15, -10, 0], [15, 10, step]])
+    upper = trimesh.creation.box(bounds=[[-5, -5, step], [5, 5, 6.0]])
+    part = trimesh.boolean.union([lower, upper], engine="manifold")
+    assert part.is_watertight
+    placed = placed_of(part)
+    assert placed.vertices[:, 2].max() == 6.0 and step in set(placed.vertices[:, 2].tolist())
+    layers = slice_layers(placed, Planar(), H)
+    assert len(layers) == 30
+    for layer in layers:
+        c = layer.offset - H / 2
+        area = layer.region.area
+        assert layer.region.is_valid
+        if c < step:
+            assert area == pytest.approx(600.0)
+        elif c > step:
+            assert area == pytest.approx(100.0)
+        else:
+            assert area == pytest.approx(600.0) or area == pytest.approx(100.0)
+
+
+def test_degenerate_facets_do_not_break_the_loops() -> None:
+    """Zero-area facets (collinear corners closing a T-junction, and repeated corners) that
+    reach the slicer unrepaired."""
+    box_mesh = trimesh.creation.box((20, 20, 10))
+    v = np.asarray(box_mesh.vertices, dtype=float)
+    f = np.asarray(box_mesh.faces, dtype=np.int64)
+    placed = placed_of(box_mesh)
+    v = placed.vertices
+    # split one side facet's edge with a midpoint: the facet becomes two, the neighbour across
+    # that edge gets a zero-area facet (a, m, b) closing the T-junction
+    a, b, c = f[0]
+    m_idx = len(v)
+    v2 = np.vstack([v, 0.5 * (v[a] + v[b])])
+    f2 = np.vstack([f[1:], [[a, m_idx, c], [m_idx, b, c], [b, m_idx, a]], [[a, a, b]]])
+    degenerate = PlacedMesh(trimesh.Trimesh(v2, f2, process=False), v2, f2,
+                            placed.centre_xy, placed.volume, [], placed.bbox)
+    for surface in (Planar(), QUADRATICS[0]):
+        layers = slice_layers(degenerate, surface, H)
+        reference = slice_layers(placed, surface, H)
+        assert len(layers) == len(reference)
+        for got, want in zip(layers, reference, strict=True):
+            assert got.region.symmetric_difference(want.region).area < 1e-9
+
+
+def test_open_mesh_small_gap_closes() -> None:
+    m = trimesh.creation.icosphere(subdivisions=5, radius=10)
+    whole = slice_layers(placed_of(m), Planar(), H)
+    side = np.flatnonzero(np.abs(m.face_normals[:, 2]) < 0.3)[0]
+    m.update_faces(np.arange(len(m.faces)) != side)  # one facet (< 1 mm) missing
+    placed = placed_of(m)
+    layers = slice_layers(placed, Planar(), H)
+    assert any("closed" in w and "open section loops" in w for w in placed.warnings)
+    assert len(layers) == len(whole)
+    for got, want in zip(layers, whole, strict=True):
+        assert got.region.is_valid
+        assert got.region.symmetric_difference(want.region).area < 0.5
+
+
+def test_open_mesh_large_gap_drops_the_chain_with_a_warning() -> None:
+    m = trimesh.creation.box((20, 20, 10))
+    side = np.flatnonzero(np.abs(m.face_normals[:, 0]) > 0.9)[0]
+    m.update_faces(np.arange(len(m.faces)) != side)  # half a side missing: gaps up to 20 mm
+    placed = placed_of(m)
+    layers = slice_layers(placed, Planar(), H)
+    assert len(layers) == 50
+    assert "open section chains" in " ".join(placed.warnings)
+    assert all(layer.region.is_valid for layer in layers)
+    full = [layer for layer in layers if layer.region.area == pytest.approx(400.0)]
+    assert 0 < len(full) < 50  # where the cut misses the hole the loop is whole
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    sx=st.floats(2.0, 40.0), sy=st.floats(2.0, 40.0), sz=st.floats(1.0, 12.0),
+    angle=st.floats(0.0, math.pi), a=st.floats(-0.03, 0.03),
+    ratio=st.sampled_from([0.0, 0.3, 1.0]), dx=st.floats(-10, 10), dy=st.floats(-10, 10),
+)
+def test_random_boxes_match_analytic_sections(sx: float, sy: float, sz: float, angle: float,
+                                              a: float, ratio: float, dx: float,
+                                              dy: float) -> None:
+    m = trimesh.creation.box((sx, sy, sz))
+    m.apply_transform(trimesh.transformations.rotation_matrix(angle, (0, 0, 1)))
+    local = affinity.rotate(box(-sx / 2, -sy / 2, sx / 2, sy / 2), angle, origin=(0, 0),
+                            use_radians=True)
+    surface: Surface = Planar() if abs(a) < 1e-3 else Quadratic(a, a * ratio, CX + dx, CY + dy)
+    check_prism(m, local, sz, surface, tol_area=1e-3 * sx * sy + 0.05)
