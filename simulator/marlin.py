@@ -172,7 +172,7 @@ class MarlinCore:
         self.cmdq: deque[_Line] = deque()
         self.last_n = 0
         self.planner = Planner(self.cfg.block_buffer, self.cfg.time_scale)
-        self.pos = [0.0, 0.0, 0.0]
+        self.pos = list(self.cfg.home)  # an arm boots at its home pose
         self.e = 0.0
         self.feed_mm_s = DEFAULT_FEED_MM_S
         self.relative = False
