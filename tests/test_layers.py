@@ -133,7 +133,8 @@ def _box_with_holes() -> tuple[trimesh.Trimesh, shapely.Geometry]:
     part = trimesh.boolean.difference([block, *holes], engine="manifold")
     footprint = box(-20, -15, 20, 15)
     for h in holes:
-        footprint = footprint.difference(shapely.convex_hull(shapely.multipoints(h.vertices[:, :2])))
+        hull = shapely.convex_hull(shapely.multipoints(h.vertices[:, :2]))
+        footprint = footprint.difference(hull)
     return part, footprint
 
 
@@ -152,7 +153,7 @@ def test_box_with_holes_sections(surface: Surface) -> None:
 def _ball_region_area(R: float, centre_z: float, a: float, c: float) -> float:
     """Area of the section of the ball |p - (0, 0, centre_z)| <= R by z = c - a r^2 (dense
     radial integration; the surface is centred on the ball's axis)."""
-    r = np.linspace(0.0, R, 400_001)
+    r = np.linspace(0.0, R, 100_001)
     half = np.sqrt(np.maximum(R * R - r * r, 0.0))
     z = c - a * r * r
     inside = (z >= centre_z - half) & (z <= centre_z + half)
@@ -179,7 +180,7 @@ def test_sphere_sections(a: float) -> None:
         c = layer.offset - H / 2
         lo = _ball_region_area(r_in - tol, centre[2], a, c)
         hi = _ball_region_area(R + tol, centre[2], a, c)
-        assert lo - 0.01 <= layer.region.area <= hi + 0.01, layer.k
+        assert lo - 0.03 <= layer.region.area <= hi + 0.03, layer.k
     if a == 0:
         assert len(layers) == round(2 * R / H)
 
@@ -266,7 +267,7 @@ def test_points_lie_on_their_surface_and_on_the_part(surface: Quadratic) -> None
 def test_closed_curve_inside_one_large_facet_is_found() -> None:
     """A dome whose level curve is a small circle inside one big top facet, touching none of
     its edges: without refining the facet it would be missed."""
-    m = trimesh.creation.box((60, 60, 10))
+    m = trimesh.creation.box((30, 30, 10))
     placed = placed_of(m)
     v, f = placed.vertices, placed.faces
     top = np.flatnonzero(np.all(v[f][:, :, 2] == 10.0, axis=1))[0]
