@@ -216,7 +216,11 @@ class Inbox:
         for name in sorted(stable):
             kind = kind_of(name)
             path = self.folder / name
-            if path.is_dir() and not path.is_symlink():
+            if path.is_symlink():
+                taken.append(self._take(name, "other",
+                                        problem="a symbolic link: drop the file itself"))
+                continue
+            if path.is_dir():
                 taken.append(self._take(name, "other",
                                         problem="a folder: drop model or G-code files, "
                                                 "not folders"))

@@ -183,9 +183,10 @@ def slice_and_check(model: Path, out: Path, settings: dict[str, Any],
         return Prepared(False, reason=str(err))
     except MemoryError:
         return Prepared(False, reason="the model is too large to slice (out of memory)")
-    layers = stats.get("layers")
-    return Prepared(True, gcode=str(out), stats=stats,
-                    layer_count=int(layers) if isinstance(layers, int | float) else None)
+    from .preview import index
+
+    marks = len(index(out).layers)  # what the printer and the preview count: `;LAYER:` marks
+    return Prepared(True, gcode=str(out), stats=stats, layer_count=marks or None)
 
 
 def prepare(kind: str, path: str, out: str, settings: dict[str, Any],

@@ -72,3 +72,39 @@ async def test_worker_process_runs_checks(tmp_path: Path) -> None:
         assert not r.ok and "cannot print" in r.reason
     finally:
         w.close()
+
+
+def _box(path: Path, size: tuple[float, float, float] = (10, 10, 1.2)) -> Path:
+    import trimesh
+
+    trimesh.creation.box(size).export(path)
+    return path
+
+
+async def test_worker_slices_checks_and_refuses(tmp_path: Path) -> None:
+    """The real pipeline in the worker process: a box slices into G-code with layer marks;
+    garbage, a surface the head cannot clear and a foreign profile each fail with a reason."""
+    from camber.host import preview
+
+    box = _box(tmp_path / "box.stl")
+    junk = tmp_path / "junk.stl"
+    junk.write_bytes(b"\x00garbage" * 50)
+    w = Worker(timeout_s=120)
+    try:
+        r = await w.run("model", str(box), str(tmp_path / "box.gcode"),
+                        {"surface": "quadratic:A=0.005,B=0.005", "perimeters": 1}, "marlin-generic")
+        assert r.ok, r.reason
+        assert r.layer_count is not None and r.layer_count >= 5
+        assert preview.layer_paths(r.gcode or "", 0)["layer_count"] == r.layer_count
+        bad = await w.run("model", str(junk), str(tmp_path / "j.gcode"), {}, "marlin-generic")
+        assert not bad.ok and "junk.stl" in bad.reason
+        steep = await w.run("model", str(_box(tmp_path / "steep.stl", (8, 8, 1))),
+                            str(tmp_path / "t.gcode"),
+                            {"surface": "quadratic:A=0.2,B=0.2", "layer_height": 0.3},
+                            "marlin-generic")
+        assert not steep.ok and steep.not_printable and "not printable: layer" in steep.reason
+        other = await w.run("model", str(box), str(tmp_path / "o.gcode"),
+                            {"profile": "ender-3"}, "marlin-generic")
+        assert not other.ok and "not the printer's profile" in other.reason
+    finally:
+        w.close()

@@ -67,10 +67,12 @@ def test_partial_names_left_alone_others_reported(tmp_path: Path) -> None:
     (box.folder / "notes.txt").write_text("hello")
     (box.folder / "lonely.yaml").write_text("infill: 1\n")
     (box.folder / "sub").mkdir()
+    (box.folder / "passwd.stl").symlink_to("/etc/passwd")
     box.scan(now=0.0)
     taken = box.scan(now=1.5)
     by_name = {t.name: t for t in taken}
-    assert set(by_name) == {"notes.txt", "sub"}
+    assert set(by_name) == {"notes.txt", "sub", "passwd.stl"}
+    assert "symbolic link" in (by_name["passwd.stl"].problem or "")
     assert "not a model" in (by_name["notes.txt"].problem or "")
     assert "folder" in (by_name["sub"].problem or "")
     taken = box.scan(now=12.0)
