@@ -137,7 +137,7 @@ class DashboardApp(App[None]):
         delay = 0.5
         while True:
             try:
-                self.apply_status(await self.client.status())
+                first = await self.client.status()
             except DaemonUnreachable:
                 self.set_link(False, "retrying")
                 await asyncio.sleep(delay)
@@ -149,6 +149,7 @@ class DashboardApp(App[None]):
                 continue
             delay = 0.5
             self.set_link(True)
+            self.apply_status(first)
             listener = asyncio.create_task(self._listen())
             try:
                 while True:
@@ -248,7 +249,7 @@ class DashboardApp(App[None]):
             level = str(data.get("level") or "").lower()
             text = str(data.get("message") or data.get("line") or data.get("text") or data)
             self.events_log.add("error" if level in ("error", "critical") else
-                                "warning" if level == "warning" else "log", text, when)
+                                "warn" if level == "warning" else "log", text, when)
         elif kind == "state":
             state = data.get("state")
             reason = data.get("reason") or data.get("message") or data.get("error")

@@ -51,8 +51,8 @@ class StatusBar(Static):
         if v is not None and self.link_up:
             t.append("   printer ", "dim")
             t.append(v.printer_state, _STATE_STYLE.get(v.printer_state, "bold"))
-            if v.port:
-                t.append(f"  {v.port}", "dim")
         if self.url:
-            t.append(f"   {self.url}", "dim")
+            t.append(f"   {self.url.removeprefix('http://')}", "dim")
+        if v is not None and self.link_up and v.port:
+            t.append(f"   {v.port}", "dim")
         self.update(t)
