@@ -23,6 +23,9 @@ from .toolpath import MoveKind
 FloatArray = NDArray[np.float64]
 KindArray = NDArray[np.int8]
 
+#: Regions are simplified to within this before offsetting (mm): far below a line width.
+SIMPLIFY_TOL = 0.005
+
 
 @dataclass(frozen=True)
 class LayerPaths:
@@ -120,7 +123,8 @@ def raster_segments(area: BaseGeometry, spacing: float, vertical: bool) -> Float
     lines = shapely.multilinestrings(shapely.linestrings(coords))
     cut = shapely.intersection(lines, area)
     parts = shapely.get_parts(cut)
-    parts = parts[shapely.get_type_id(parts) == 1]  # LineStrings only (drop touching points)
+    # LineStrings only (drop points where a line touches a corner, and empty parts)
+    parts = parts[(shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)]
     if len(parts) == 0:
         return np.zeros((0, 2, 2))
     pts, idx = shapely.get_coordinates(parts, return_index=True)
@@ -197,6 +201,9 @@ def plan_layers(regions: Sequence[BaseGeometry], settings: PathSettings) -> list
         return []
     r = np.empty(n_layers, dtype=object)
     r[:] = list(regions)
+    # Drop near-collinear vertices (sections of a refined mesh have many): GEOS set operations
+    # on nearly coincident boundaries of consecutive layers are otherwise very slow.
+    r = shapely.simplify(r, SIMPLIFY_TOL)
     min_len = settings.min_ring_length if settings.min_ring_length is not None else 2.0 * w
     walls = [shapely.buffer(r, -(i + 0.5) * w, join_style="mitre", mitre_limit=2.0)
              for i in range(settings.perimeters)]
