@@ -3,7 +3,7 @@
 Nesting is even-odd: a loop inside an even number of other loops of its layer is an outer
 boundary, inside an odd number a hole of the loop that immediately contains it. This does not
 trust the facets' orientation, so a mesh with flipped normals still gives the right regions.
-Coordinates are XY in mm.
+Coordinates are XY in mm. Output polygons run counter-clockwise outside, clockwise around holes.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.polygon import orient
 
 from .intersect import Rings
 
@@ -36,14 +37,17 @@ def _nest(polys: NDArray[np.object_], areas: NDArray[np.float64]) -> MultiPolygo
     """Even-odd nesting of one layer's loop polygons (each a simple shell) into a region."""
     n = len(polys)
     if n == 1:
-        return _as_multipolygon(polys[0])
+        return MultiPolygon([orient(p, 1.0) for p in _as_multipolygon(polys[0]).geoms])
     # a loop's first vertex is strictly inside or outside every other loop of a valid section
-    probes = shapely.points(np.array([shapely.get_coordinates(shapely.get_exterior_ring(p))[0]
-                                      for p in polys]))
-    tree = shapely.STRtree(polys)
-    inner, outer = tree.query(probes, predicate="within")
-    sel = inner != outer
-    inner, outer = inner[sel], outer[sel]
+    probes = shapely.get_point(shapely.get_exterior_ring(polys), 0)
+    if n <= 16:
+        inside = shapely.within(probes[:, None], polys[None, :])
+        np.fill_diagonal(inside, False)
+        inner, outer = np.nonzero(inside)
+    else:
+        inner, outer = shapely.STRtree(polys).query(probes, predicate="within")
+        sel = inner != outer
+        inner, outer = inner[sel], outer[sel]
     depth = np.bincount(inner, minlength=n)
     # the parent of a loop: the smallest loop containing it
     parent = np.full(n, -1, dtype=np.int64)
@@ -60,11 +64,11 @@ def _nest(polys: NDArray[np.object_], areas: NDArray[np.float64]) -> MultiPolygo
         shell = polys[s].exterior
         hole_rings = [polys[h].exterior for h in holes[int(s)]]
         poly = Polygon(shell, hole_rings)
-        if not poly.is_valid:
+        if hole_rings and not poly.is_valid:  # a hole touching its shell, say
             out.extend(_as_multipolygon(shapely.make_valid(poly)).geoms)
         else:
             out.append(poly)
-    return MultiPolygon(out)
+    return MultiPolygon([orient(p, 1.0) for p in out])
 
 
 def build_regions(rings: Rings, n_layers: int) -> list[MultiPolygon]:
