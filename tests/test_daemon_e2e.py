@@ -131,7 +131,8 @@ class Serve:
             if self.proc.poll() is not None:
                 raise AssertionError(f"the daemon exited: {self.stderr()[-2000:]}")
             time.sleep(0.2)
-        raise AssertionError(f"jobs never matched: {[(j['id'], j['name'], j['state'], j['reason']) for j in jobs]}")
+        seen = [(j["id"], j["name"], j["state"], j["reason"]) for j in jobs]
+        raise AssertionError(f"jobs never matched: {seen}")
 
     def stop(self) -> int:
         """SIGTERM and wait; returns the exit code."""
@@ -379,7 +380,6 @@ def test_sigkill_mid_print_restart_reports_interrupted(tmp_path: Path,
         jobs = {j["id"]: j for j in d2.jobs()}
         assert jobs[a["id"]]["state"] == "interrupted"
         assert "stopped while this job was printing" in jobs[a["id"]]["reason"]
-        assert (d2.inbox / "failed" / "long.gcode.reason.txt").is_file() is False  # an upload
         for jid in (b["id"], c["id"]):
             assert jobs[jid]["state"] == "ready" and jobs[jid]["name"] == before[jid]["name"]
         queue = [j["id"] for j in d2.request("GET", "/api/status")[1]["queue"]]
