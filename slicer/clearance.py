@@ -11,6 +11,7 @@ Units: mm and degrees throughout.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -110,6 +111,8 @@ class CheckReport:
 TEST_SPACING = 0.5
 #: Fine heightmap cell (mm); material samples are laid at half of it.
 CELL = 0.25
+#: Allowance (mm) for z - S departing from its chord between the filter's samples.
+SAG = 0.005
 
 
 def upward_curvature(surface: Surface) -> float:
@@ -184,6 +187,35 @@ def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, materia
     return np.asarray(shape_term + big - g_test, dtype=float)
 
 
+def _near_moves(toolpath: Toolpath, moves: NDArray[np.int64], tests: FloatArray,
+                reach: float) -> NDArray[np.bool_]:
+    """(M,) which of the moves can lie within `reach` mm (XY) of any test point (T, 3): moves
+    with an end in a tile (side `reach`) next to a tile holding a test point, or longer than
+    a tile."""
+    if len(moves) == 0:
+        return np.zeros(0, dtype=bool)
+    tile = max(reach, 1.0)
+    a = toolpath.points[moves, :2]
+    b = toolpath.points[moves + 1, :2]
+    lo = tests[:, :2].min(axis=0) - 2 * tile
+    nt = np.floor((tests[:, :2].max(axis=0) + 2 * tile - lo) / tile).astype(np.int64) + 1
+    marked = np.zeros((int(nt[0]), int(nt[1])), dtype=bool)
+    ti = np.floor((tests[:, :2] - lo) / tile).astype(np.int64)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            marked[ti[:, 0] + di, ti[:, 1] + dj] = True
+
+    def hit(xy: FloatArray) -> NDArray[np.bool_]:
+        t = np.floor((xy - lo) / tile).astype(np.int64)
+        ok = (t[:, 0] >= 0) & (t[:, 1] >= 0) & (t[:, 0] < nt[0]) & (t[:, 1] < nt[1])
+        out = np.zeros(len(xy), dtype=bool)
+        out[ok] = marked[t[ok, 0], t[ok, 1]]
+        return out
+
+    long = np.hypot(*(b - a).T) > tile
+    return np.asarray(hit(a) | hit(b) | long, dtype=bool)
+
+
 def gantry_hits(head: HeadModel, tests: Samples, material: Samples,
                 tolerance: float) -> tuple[NDArray[np.int64], FloatArray]:
     """Test points where material printed before them (anywhere on the bed) stands higher than
@@ -203,10 +235,11 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
     """Check every move of `toolpath` for head clearance and reach on `profile`.
 
     Reach: every point inside the build volume; for arms, within the joint limits.
-    Clearance: test points every :data:`TEST_SPACING` mm along every move (travel included)
-    against the material printed before them, first by the closed form
-    (:func:`closed_form_bound`), then, where that cannot rule a collision out, exactly on the
-    heightmap (:func:`camber.slicer.heightmap.exact_check`); the gantry exactly everywhere.
+    Clearance: first the closed form (:func:`closed_form_bound`) at points along every move
+    (travel included) close enough that the surface's sag between them stays under
+    :data:`SAG`; the moves it cannot clear are tested exactly, at points every
+    :data:`TEST_SPACING` mm, against the heightmap of the material printed before them
+    (:func:`camber.slicer.heightmap.exact_check`). The gantry is checked exactly everywhere.
 
     Args:
         toolpath: the job (points (N, 3) mm).
@@ -237,25 +270,41 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
     if toolpath.n_moves:
         groups = move_groups(toolpath)
         ext = np.flatnonzero(toolpath.extruding)
-        material = densify(toolpath.points, ext, CELL / 2.0)
-        tests = densify(toolpath.points, np.arange(toolpath.n_moves), TEST_SPACING)
+        # material for the filters: both ends of every extrusion (z is linear along a move,
+        # and z - S departs from its chord by at most the sag allowance added below)
+        ends = Samples(np.concatenate([toolpath.points[ext], toolpath.points[ext + 1]]),
+                       np.concatenate([ext, ext + 1.0]), np.concatenate([ext, ext]))
+        order = np.argsort(ends.t, kind="stable")
+        ends = Samples(ends.xyz[order], ends.t[order], ends.move[order])
+        curv = abs(float(surface.max_second_derivative))
+        spacing = min(head.radius, math.sqrt(8.0 * SAG / curv)) if curv > 0 else head.radius
+        coarse_tests = densify(toolpath.points, np.arange(toolpath.n_moves), max(spacing, 0.1))
         if len(ext):
-            gx, gy = surface.gradient(material.xyz[:, 0], material.xyz[:, 1])
+            gx, gy = surface.gradient(ends.xyz[:, 0], ends.xyz[:, 1])
             summary["max_slope_deg"] = round(float(np.degrees(np.arctan(
                 np.hypot(gx, gy).max()))), 2)
-        bound = closed_form_bound(head, surface, tests, material, groups)
-        flagged = np.flatnonzero(bound > tolerance) if not force_exact else np.arange(
-            len(tests.t))
-        summary["test_points"] = len(tests.t)
-        summary["exact_points"] = int(flagged.size)
-        summary["exact_layers"] = int(np.unique(groups[tests.move[flagged]]).size)
-        hits = exact_check(head, material, tests, flagged, tolerance, cell=CELL)
-        part = head.part_name(np.minimum(hits.radius, head.radius))
-        clearance += merge_runs(tests.move[hits.index], hits.amount, tests.xyz[hits.index],
-                                toolpath, [head.name_of(int(i)) for i in part], "mm")
-        g_idx, g_amt = gantry_hits(head, tests, material, tolerance)
-        clearance += merge_runs(tests.move[g_idx], g_amt, tests.xyz[g_idx], toolpath,
-                                "gantry", "mm")
+        bound = closed_form_bound(head, surface, coarse_tests, ends, groups) + 2 * SAG
+        if force_exact:
+            bound[:] = np.inf
+        flagged_moves = np.unique(coarse_tests.move[bound > tolerance])
+        summary["filter_points"] = len(coarse_tests.t)
+        summary["exact_moves"] = int(flagged_moves.size)
+        summary["exact_layers"] = int(np.unique(groups[flagged_moves]).size)
+        if flagged_moves.size:
+            tests = densify(toolpath.points, flagged_moves, TEST_SPACING)
+            upto = np.searchsorted(ext, flagged_moves.max(), side="right")
+            near = ext[:upto][_near_moves(toolpath, ext[:upto], tests.xyz, head.radius)]
+            material = densify(toolpath.points, near, CELL / 2.0)
+            summary["exact_points"] = len(tests.t)
+            hits = exact_check(head, material, tests, np.arange(len(tests.t)), tolerance,
+                               cell=CELL)
+            part = head.part_name(np.minimum(hits.radius, head.radius))
+            clearance += merge_runs(tests.move[hits.index], hits.amount,
+                                    tests.xyz[hits.index], toolpath,
+                                    [head.name_of(int(i)) for i in part], "mm")
+        g_idx, g_amt = gantry_hits(head, coarse_tests, ends, tolerance)
+        clearance += merge_runs(coarse_tests.move[g_idx], g_amt, coarse_tests.xyz[g_idx],
+                                toolpath, "gantry", "mm")
     violations = sorted(violations + clearance, key=lambda v: (v.move, v.what))
     summary["violations"] = len(violations)
     summary["collisions"] = len(clearance)

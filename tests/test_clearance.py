@@ -127,7 +127,7 @@ def test_cone_just_inside_passes_exactly_too() -> None:
     assert check_toolpath(raster(s), prof, s).ok
     forced = check_toolpath(raster(s), prof, s, force_exact=True)
     assert forced.ok, forced.lines()
-    assert forced.summary["exact_points"] == forced.summary["test_points"]
+    assert forced.summary["exact_moves"] == raster(s).n_moves
 
 
 def test_cone_just_outside_fails_by_the_hand_amount() -> None:
