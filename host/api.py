@@ -169,7 +169,7 @@ async def get_status(request: web.Request) -> web.Response:
 
 
 async def get_jobs(request: web.Request) -> web.Response:
-    return web.json_response({"jobs": [j.to_dict() for j in request.app[_DAEMON].store.list()]})
+    return web.json_response({"jobs": [j.to_dict() for j in request.app[_DAEMON].store.all_jobs()]})
 
 
 async def post_job(request: web.Request) -> web.Response:
@@ -273,10 +273,10 @@ async def websocket(request: web.Request) -> web.WebSocketResponse:
                 if get not in done:
                     get.cancel()
                     break
-                event = get.result()
-                if event is None:  # the hub dropped us (too slow) or the daemon stops
+                item = get.result()
+                if item is None:  # the hub dropped us (too slow) or the daemon stops
                     break
-                await ws.send_json(event)
+                await ws.send_json(item)
         finally:
             read_task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -310,7 +310,7 @@ async def octo_upload(request: web.Request) -> web.Response:
 async def octo_files(request: web.Request) -> web.Response:
     daemon = request.app[_DAEMON]
     files = [{"name": j.name, "path": j.name, "type": "machinecode", "origin": "local",
-              "date": int(j.created)} for j in daemon.store.list()]
+              "date": int(j.created)} for j in daemon.store.all_jobs()]
     return web.json_response({"files": files, "free": 0, "total": 0})
 
 

@@ -531,7 +531,7 @@ class Daemon:
             log.warning("job %d: %s after a restart: %s", job.id, job.state, job.reason)
             if job.state in FINAL:
                 self._finish_files(job)
-        for job in self.store.list(FINAL):  # died between the end of a job and moving files
+        for job in self.store.all_jobs(FINAL):  # died between the end of a job and moving files
             self._finish_files(job)
         for arrival in self.inbox.untaken(self.store.known_files()):
             log.warning("inbox: re-taking %s (not finished taking before a restart)",

@@ -129,7 +129,7 @@ class JobStore:
             raise JobStoreError(f"no job {job_id}")
         return _row_to_job(row)
 
-    def list(self, states: tuple[str, ...] | None = None) -> list[Job]:
+    def all_jobs(self, states: tuple[str, ...] | None = None) -> list[Job]:
         """Jobs (all, or those in `states`): pending ones in queue order, then the rest by id."""
         rows = self._db.execute("SELECT * FROM jobs ORDER BY id").fetchall()
         jobs = [_row_to_job(r) for r in rows]
@@ -140,11 +140,11 @@ class JobStore:
 
     def queue(self) -> list[Job]:
         """The pending jobs (queued, slicing, ready) in queue order."""
-        return self.list(PENDING)
+        return self.all_jobs(PENDING)
 
     def active(self) -> Job | None:
         """The job that is printing or paused, if any."""
-        jobs = self.list(ACTIVE)
+        jobs = self.all_jobs(ACTIVE)
         return jobs[0] if jobs else None
 
     def history(self, job_id: int) -> list[dict[str, Any]]:
@@ -245,11 +245,11 @@ class JobStore:
         """After a restart: a job that was printing or paused is `interrupted`; one that was
         being sliced goes back to `queued` (slicing again is harmless). Returns the changed."""
         changed = []
-        for job in self.list(ACTIVE):
+        for job in self.all_jobs(ACTIVE):
             changed.append(self.set_state(
                 job.id, "interrupted",
                 f"the daemon stopped while this job was {job.state} "
                 f"(at {job.progress * 100:.0f}%, layer {job.layer})"))
-        for job in self.list(("slicing",)):
+        for job in self.all_jobs(("slicing",)):
             changed.append(self.set_state(job.id, "queued", "slicing restarted after a restart"))
         return changed

@@ -63,21 +63,24 @@ def _step(state: _State, line: str) -> tuple[_State, bool]:
     if head == "M83":
         return replace(state, relative_e=True), False
     if head == "G92":
-        return replace(state, **{k.lower(): v for k, v in words.items() if k in "XYZE"}), False
+        return replace(state, x=words.get("X", state.x), y=words.get("Y", state.y),
+                       z=words.get("Z", state.z), e=words.get("E", state.e)), False
     if head not in ("G0", "G1", "G00", "G01"):
         return state, False
-    vals = {}
-    for axis in "XYZ":
-        if axis in words:
-            cur = getattr(state, axis.lower())
-            vals[axis.lower()] = cur + words[axis] if state.relative else words[axis]
+    def axis(letter: str, cur: float) -> float:
+        if letter not in words:
+            return cur
+        return cur + words[letter] if state.relative else words[letter]
+
+    x, y, z = axis("X", state.x), axis("Y", state.y), axis("Z", state.z)
+    e = state.e
     extruding = False
     if "E" in words:
         de = words["E"] if state.relative_e else words["E"] - state.e
-        vals["e"] = state.e + de
-        moved = any(vals.get(a, getattr(state, a)) != getattr(state, a) for a in "xyz")
+        e = state.e + de
+        moved = (x, y, z) != (state.x, state.y, state.z)
         extruding = de > 0 and moved and head in ("G1", "G01")
-    return replace(state, **vals), extruding
+    return replace(state, x=x, y=y, z=z, e=e), extruding
 
 
 def index(path: str | Path) -> LayerIndex:

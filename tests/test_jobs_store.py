@@ -78,4 +78,4 @@ def test_recover_after_crash(tmp_path: Path) -> None:
     assert s2.get(c.id).state == "queued"
     assert s2.get(d.id).state == "done"
     ro = JobStore(tmp_path / "jobs.sqlite3", readonly=True)
-    assert len(ro.list()) == 4
+    assert len(ro.all_jobs()) == 4

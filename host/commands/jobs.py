@@ -54,7 +54,7 @@ def _from_db(data: Path) -> list[dict[str, Any]]:
         raise CamberError("no daemon answers and there is no job database here", data)
     store = JobStore(db, readonly=True)
     try:
-        return [j.to_dict() for j in store.list()]
+        return [j.to_dict() for j in store.all_jobs()]
     finally:
         store.close()
 
