@@ -268,15 +268,16 @@ def _marks(toolpath: Toolpath, move_times: FloatArray, total: float) -> list[tup
     if n == 0:
         return []
     layer = toolpath.layer
-    new_layer = np.flatnonzero(np.r_[True, layer[1:] != layer[:-1]])
-    new_layer = new_layer[layer[new_layer] >= 0]
+    # every layer gets its mark (one with nothing to print too), where its first move is
+    n_layers = max(len(toolpath.layer_offsets), int(layer.max()) + 1)
+    new_layer = np.searchsorted(layer, np.arange(n_layers), side="left")
     elapsed = np.concatenate([[0.0], np.cumsum(move_times)])
     marks: list[tuple[int, int, str]] = []
-    for i in new_layer.tolist():
+    for k, i in enumerate(new_layer.tolist()):
         done = elapsed[i]
         pct = math.floor(100.0 * done / total) if total > 0 else 0
         left = max(math.ceil((total - done) / 60.0), 0)
-        marks.append((i, 0, f";LAYER:{int(layer[i])}\nM73 P{pct} R{left}\n"))
+        marks.append((i, 0, f";LAYER:{k}\nM73 P{pct} R{left}\n"))
     ext = np.flatnonzero(np.isin(toolpath.kind, EXTRUDING))
     if len(ext):
         k = toolpath.kind[ext]
