@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .surfaces import Surface
+from .surfaces import Quadratic, Surface
 
 IntArray = NDArray[np.int64]
 FloatArray = NDArray[np.float64]
@@ -88,6 +88,8 @@ def _edge_points(vertices: FloatArray, w: FloatArray, edges: IntArray, p: FloatA
     t = np.clip(t, 0.0, 1.0)
     va = vertices[a]
     d = vertices[b] - va
+    if isinstance(surface, Quadratic) and len(t):
+        return va + _quadratic_root(va, d, p, surface, t)[:, None] * d
     if surface is not None and len(t):
         ga = wa - p  # g(0)
         lo = np.zeros_like(t)
@@ -106,9 +108,39 @@ def _edge_points(vertices: FloatArray, w: FloatArray, edges: IntArray, p: FloatA
             hi = np.where(below, hi, t)
             with np.errstate(divide="ignore", invalid="ignore"):
                 tn = t - g / dg
-            bad = ~np.isfinite(tn) | (tn <= lo) | (tn >= hi)
-            t = np.where(g == 0.0, t, np.where(bad, 0.5 * (lo + hi), tn))
+            bad = ~np.isfinite(tn) | (tn < lo) | (tn > hi)
+            done = np.abs(g) <= residual
+            t = np.where(done, t, np.where(bad, 0.5 * (lo + hi), tn))
     return va + t[:, None] * d
+
+
+def _quadratic_root(va: FloatArray, d: FloatArray, p: FloatArray, s: Quadratic,
+                    t_lin: FloatArray) -> FloatArray:
+    """The root in [0, 1] of S(v(t)) + p - z(t) = J t^2 + K t + L along v(t) = va + t d.
+
+    With u = va - (x0, y0): J = A dx^2 + B dy^2, K = 2 A dx ux + 2 B dy uy - dz,
+    L = A ux^2 + B uy^2 + p - va_z (DESIGN.md's corrected eq. 3). The ends of the edge lie on
+    opposite sides, so exactly one root lies in [0, 1]; both roots are formed stably and the
+    one in range taken (the linear estimate `t_lin` where the quadratic is degenerate).
+    """
+    ux = va[:, 0] - s.x0
+    uy = va[:, 1] - s.y0
+    dx, dy = d[:, 0], d[:, 1]
+    J = s.A * dx * dx + s.B * dy * dy
+    K = 2.0 * (s.A * dx * ux + s.B * dy * uy) - d[:, 2]
+    L = s.A * ux * ux + s.B * uy * uy + p - va[:, 2]
+    disc = np.maximum(K * K - 4.0 * J * L, 0.0)
+    q = -0.5 * (K + np.copysign(np.sqrt(disc), K))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = q / J
+        t2 = L / q
+    eps = 1e-9
+    ok1 = np.isfinite(t1) & (t1 >= -eps) & (t1 <= 1 + eps)
+    ok2 = np.isfinite(t2) & (t2 >= -eps) & (t2 <= 1 + eps)
+    # of two roots in range (a grazing edge) take the one nearer the linear estimate
+    pick2 = ok2 & (~ok1 | (np.abs(t2 - t_lin) < np.abs(t1 - t_lin)))
+    t = np.where(pick2, t2, np.where(ok1, t1, t_lin))
+    return np.clip(t, 0.0, 1.0)
 
 
 def _chain(start_key: IntArray, end_key: IntArray) -> IntArray:

@@ -386,3 +386,50 @@ def test_random_boxes_match_analytic_sections(sx: float, sy: float, sz: float, a
                             use_radians=True)
     surface: Surface = Planar() if abs(a) < 1e-3 else Quadratic(a, a * ratio, CX + dx, CY + dy)
     check_prism(m, local, sz, surface, tol_area=1e-3 * sx * sy + 0.05)
+
+
+class Wavy:
+    """A surface family the slicer does not know: S = a sin(x / L) cos(y / L) (mm)."""
+
+    def __init__(self, a: float, length: float) -> None:
+        self.a, self.length = a, length
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return self.a * np.sin(np.asarray(x) / self.length) * np.cos(np.asarray(y) / self.length)
+
+    def gradient(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u, v = np.asarray(x) / self.length, np.asarray(y) / self.length
+        k = self.a / self.length
+        return k * np.cos(u) * np.cos(v), -k * np.sin(u) * np.sin(v)
+
+    @property
+    def max_second_derivative(self) -> float:
+        return 2 * self.a / self.length**2
+
+    def spec(self) -> str:
+        return "wavy"
+
+
+def test_any_surface_family_slices_exactly() -> None:
+    """The Surface protocol is enough: a new family gets refined, cut and its points put on
+    the surface by Newton's method."""
+    surface = Wavy(2.0, 6.0)
+    assert isinstance(surface, Surface)
+    m = trimesh.creation.box((30, 20, 8))
+    placed = placed_of(m)
+    prepared = prepare(placed, surface)
+    offsets = layer_offsets(prepared.sheared, H) - H / 2
+    rings = section_rings(prepared, offsets)
+    plane = np.repeat(rings.plane, np.diff(rings.starts))
+    pts = rings.points
+    assert np.abs(pts[:, 2] - surface.height(pts[:, 0], pts[:, 1]) - offsets[plane]).max() < 1e-6
+    # region against a dense point test: inside the box footprint and 0 <= S + c <= 8
+    layers = slice_layers(placed, surface, H)
+    gx, gy = np.meshgrid(np.linspace(CX - 15, CX + 15, 301), np.linspace(CY - 10, CY + 10, 201))
+    cell = (30 / 300) * (20 / 200)
+    for layer in layers[::7]:
+        z = surface.height(gx, gy) + layer.offset - H / 2
+        inside = (z >= 0) & (z <= 8)
+        expected = inside[1:-1, 1:-1].sum() * cell + inside[[0, -1], :].sum() * cell / 2 \
+            + inside[1:-1, [0, -1]].sum() * cell / 2
+        assert layer.region.area == pytest.approx(expected, abs=0.02 * 600 + 0.5), layer.k
