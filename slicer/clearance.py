@@ -183,7 +183,13 @@ def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, materia
         for dj in (0, 1, 2):
             near = np.maximum(near, padded[:, di:di + table.shape[1], dj:dj + table.shape[2]])
     near = near.reshape(n_groups, -1)
-    big = near[groups[tests.move], tile_of(tests.xyz[:, :2])]
+    # a point before its group's first extrusion (a retraction or travel into the layer) sees
+    # only the groups before it
+    first_t = np.full(n_groups, np.inf)
+    np.minimum.at(first_t, groups[material.move], material.t)
+    g_of = groups[tests.move]
+    g_of = np.where(tests.t <= first_t[g_of], g_of - 1, g_of)
+    big = np.where(g_of >= 0, near[np.maximum(g_of, 0), tile_of(tests.xyz[:, :2])], -np.inf)
     return np.asarray(shape_term + big - g_test, dtype=float)
 
 
