@@ -221,6 +221,7 @@ class Daemon:
         self._signals = 0
         self._last_progress_write = 0.0
         self._profile_protocol = "marlin"
+        self._link_up = False  # connected once: from then on the Printer reconnects itself
 
     # --- what the API calls ------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
@@ -309,7 +310,8 @@ class Daemon:
             log.info("start of the next job confirmed")
             return
         if action == "connect":
-            await self._connect_once()
+            if not await self._connect_once(fresh=True):
+                raise RuntimeError(f"cannot connect to {self.cfg.printer.port}")
             return
         if self.printer is None:
             raise RuntimeError("no printer link")
@@ -487,27 +489,35 @@ class Daemon:
             self._wake_print.set()
 
     # --- the printer link --------------------------------------------------------------------
-    async def _connect_once(self) -> bool:
+    async def _connect_once(self, fresh: bool = False) -> bool:
+        """Connect the printer (after a disconnect first when `fresh`: a user's request to
+        start over from an error). Once connected, the Printer reopens a vanished port by
+        itself."""
         if self.printer is None:
             return False
-        if self.printer_status().get("connected"):
+        st = self.printer_status()
+        if st.get("connected") and st.get("state") in ("idle", "printing", "paused"):
             return True
         try:
+            if fresh:
+                await asyncio.to_thread(self.printer.disconnect)
             await asyncio.to_thread(self.printer.connect, self.cfg.printer.connect_timeout_s)
         except Exception as err:
+            self._link_up = False  # the connect loop tries again
             log.warning("printer: cannot connect to %s: %s", self.cfg.printer.port, err)
             self.events.publish("log", {"level": "warning",
                                         "message": f"cannot connect: {err}"})
             return False
         log.info("printer: connected on %s", self.printer_status().get("port"))
+        self._link_up = True
         self._wake_print.set()
         return True
 
     async def _connect_loop(self) -> None:
-        """Connect at start, and again whenever the link is down (every few seconds)."""
+        """Connect at start, every few seconds until it works (after that the Printer
+        itself reopens a port that vanished)."""
         while not self._stop.is_set():
-            st = self.printer_status()
-            if not st.get("connected") and st.get("state") != "connecting":
+            if not self._link_up:
                 await self._connect_once()
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._stop.wait(), 3.0)

@@ -390,3 +390,40 @@ def test_sigkill_mid_print_restart_reports_interrupted(tmp_path: Path,
         assert d2.request("POST", "/api/printer/start_next")[0] == 200
         d2.wait_job(lambda js: any(j["id"] == c["id"] and j["state"] == "done" for j in js))
         assert d2.stop() == 0
+
+
+def _job_lines(sim: SimProc) -> list[str]:
+    return [c for c in sim.commands() if _code(c) not in HOST_ADDED]
+
+
+@pytest.mark.parametrize("mode", ["pause", "finish"])
+def test_sigterm_mid_print(tmp_path: Path, serve_factory: Any, mode: str) -> None:
+    """SIGTERM while printing: `pause` stops feeding after whole lines and exits; `finish`
+    lets the job end first. Either way the exit is clean (0) and the database says why."""
+    config = FAST_INBOX + f"jobs: {{on_shutdown: {mode}}}\n"
+    gcode = _slow_gcode(120 if mode == "finish" else 400)  # 6 s / 20 s at time scale 0.05
+    with SimProc("marlin", tmp_path, time_scale=0.05) as sim:
+        d = serve_factory("--printer", sim.port, config=config)
+        st, body = d.upload("/api/jobs", "slow.gcode", gcode)
+        assert st == 201
+        d.wait_job(lambda js: js[0]["state"] == "printing")
+        sim.wait_for(lambda recs: sum(r["cmd"].startswith("G1 X") for r in recs) >= 5,
+                     timeout=30)
+        d.proc.send_signal(signal.SIGTERM)
+        assert d.proc.wait(60) == 0
+        store = JobStore(d.data / "jobs.sqlite3", readonly=True)
+        job = store.get(body["id"])
+        store.close()
+        expected = [c for c in gcode.decode().splitlines() if c]
+        executed = _job_lines(sim)
+        if mode == "finish":
+            assert job.state == "done", job
+            assert executed == [c for c in expected if _code(c) not in HOST_ADDED]
+        else:
+            assert job.state == "interrupted" and "paused" in job.reason, job
+            k = 0
+            while k < min(len(executed), len(expected)) and executed[k] == expected[k]:
+                k += 1
+            assert 5 <= k < len(expected)  # a prefix of the job, line by whole line
+            assert len(executed) - k <= 10  # then only the pause's own moves (head lifted)
+            assert "shutting down" in d.stderr() and "stopped" in d.stderr()
