@@ -56,3 +56,26 @@ def test_serve_bad_config_exits_2(tmp_path: Path, camber) -> None:  # type: igno
     assert r.returncode == 2
     assert r.stderr.strip().startswith("error: ") and "api.listen" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_systemd_unit() -> None:
+    """The unit file runs `camber serve` with a config, stops it with SIGTERM, and (where
+    systemd-analyze exists) has no problem but the absent install path."""
+    import configparser
+    import shutil
+    import subprocess
+
+    unit = Path(__file__).resolve().parent.parent / "host" / "systemd" / "camber.service"
+    cp = configparser.ConfigParser(strict=False, interpolation=None)
+    cp.read_string(unit.read_text())
+    exec_start = cp["Service"]["ExecStart"]
+    assert " serve --config " in exec_start and exec_start.split()[0].endswith("/camber")
+    assert cp["Service"]["KillSignal"] == "SIGTERM"
+    assert cp["Install"]["WantedBy"] == "multi-user.target"
+    tool = shutil.which("systemd-analyze")
+    if tool:
+        r = subprocess.run([tool, "verify", str(unit)], capture_output=True, text=True,
+                           timeout=60)
+        problems = [ln for ln in (r.stdout + r.stderr).splitlines()
+                    if ln.strip() and "is not executable" not in ln]
+        assert problems == []

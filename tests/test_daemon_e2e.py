@@ -427,3 +427,44 @@ def test_sigterm_mid_print(tmp_path: Path, serve_factory: Any, mode: str) -> Non
             assert 5 <= k < len(expected)  # a prefix of the job, line by whole line
             assert len(executed) - k <= 10  # then only the pause's own moves (head lifted)
             assert "shutting down" in d.stderr() and "stopped" in d.stderr()
+
+
+def test_no_printer_daemon_stays_up(tmp_path: Path, serve_factory: Any) -> None:
+    """A printer that is not there: the daemon starts, says so, queues and prepares jobs, and
+    answers printer requests with a reason instead of dying."""
+    d = serve_factory("--printer", str(tmp_path / "no-such-tty"), config=FAST_INBOX)
+    st, _ = d.upload("/api/jobs", "wait.gcode", b"G28\n")
+    assert st == 201
+    d.wait_job(lambda js: js[0]["state"] == "ready")
+    st, status = d.request("GET", "/api/status")
+    assert st == 200 and status["printer"]["connected"] is False
+    st, err = d.request("POST", "/api/printer/connect")
+    assert st == 409 and "cannot connect" in err["error"]
+    st, err = d.request("POST", "/api/printer/command", {"command": "M105"})
+    assert st == 409 and "not connected" in err["error"]
+    time.sleep(0.5)
+    assert d.jobs()[0]["state"] == "ready" and d.proc.poll() is None
+    assert "cannot connect" in d.stderr()
+    assert (d.data / "camber.log").read_text().count("cannot connect") >= 1
+
+
+def test_serve_refuses_bad_flags(tmp_path: Path) -> None:
+    """One-line errors, exit 2: a bad --api, an unknown profile, a busy port."""
+    import socket
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "camber.host.cli", "serve", "--data",
+                               str(tmp_path / "d"), *args], capture_output=True, text=True,
+                              timeout=60)
+
+    r = run("--api", "localhost")
+    assert r.returncode == 2 and "api.listen" in r.stderr and len(r.stderr.splitlines()) == 1
+    r = run("--profile", "no-such-printer")
+    assert r.returncode == 2 and "unknown profile" in r.stderr
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = run("--printer", str(tmp_path / "none"), "--api", f"127.0.0.1:{port}")
+    assert r.returncode == 2 and "cannot listen" in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("error: api.listen: cannot listen")
