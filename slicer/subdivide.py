@@ -109,7 +109,7 @@ def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy:
         chunks_v = [verts]
         local = np.concatenate([tris, mid_index], axis=1)  # (F, 6): a, b, c, mab, mbc, mca
         pattern = long[:, 0] * 1 + long[:, 1] * 2 + long[:, 2] * 4
-        pieces = []
+        pieces: list[NDArray[np.int64]] = []
         for p, templates in _TEMPLATES.items():
             sel = local[pattern == p]
             if len(sel):
