@@ -158,5 +158,5 @@ class Faults:
         if prob >= 1.0:
             return 0
 
-        u = self.rng.random()
-        return int(math.log(1.0 - u) / math.log(1.0 - prob))
+        skip = math.log1p(-self.rng.random()) / math.log1p(-prob) if prob > 1e-300 else math.inf
+        return int(skip) if skip < 1 << 62 else 1 << 62  # tiny probabilities never hit

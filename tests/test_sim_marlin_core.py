@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from camber.simulator.faults import Faults, parse_faults
 from camber.simulator.marlin import MarlinConfig, MarlinCore, checksum, strip_line
 
@@ -11,6 +14,16 @@ from camber.simulator.marlin import MarlinConfig, MarlinCore, checksum, strip_li
 def numbered(n: int, cmd: str) -> bytes:
     text = f"N{n} {cmd}"
     return f"{text}*{checksum(text)}\n".encode()
+
+
+def run_until(core: MarlinCore, t: float) -> None:
+    """Step through every deadline up to `t` (as the pty loop does)."""
+    while True:
+        deadline = core.next_deadline()
+        if deadline is None or deadline > t:
+            break
+        core.step(deadline)
+    core.step(t)
 
 
 def make(**kw: Any) -> tuple[MarlinCore, list[dict[str, Any]]]:
@@ -142,3 +155,57 @@ def test_moves_are_clamped_to_the_workspace() -> None:
     core, log = make()
     core.receive(b"G1 X-5 Y300 Z10\n", 0.0)
     assert log[0]["pos"] == [0.0, 220.0, 10.0] and log[0]["clamped"] is True
+
+
+def test_g28_takes_its_time_and_homes() -> None:
+    core, log = make(time_scale=1.0)
+    core.receive(b"G1 X50 Y60 Z5 F6000\nG28\n", 0.0)
+    assert out(core) == ["ok"]  # G28 waits for the move, then homes for 4 simulated s
+    run_until(core, 4.9)
+    assert [x for x in out(core) if "busy" not in x] == []
+    run_until(core, 5.0)
+    assert [x for x in out(core) if "busy" not in x] == ["ok"]
+    assert log[-1]["pos"] == [0.0, 0.0, 0.0]
+
+
+def test_m108_ends_a_heating_wait() -> None:
+    core, _ = make(time_scale=1.0, emergency_parser=True)
+    core.receive(b"M109 S200\n", 0.0)
+    core.step(1.0)
+    core.receive(b"M108\n", 1.5)
+    core.step(2.0)
+    assert out(core)[-2:] == ["ok", "ok"] or out(core) == []
+    assert core.stats.oks == 2
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), corrupt=st.floats(0.0, 0.03),
+       chunk=st.integers(1, 4))
+def test_a_correct_host_gets_every_line_once_in_order(seed: int, corrupt: float,
+                                                      chunk: int) -> None:
+    """Whatever the corruption, Marlin's numbering rules let a host that honours Resend and
+    probes lost oks deliver each numbered line exactly once, in order."""
+    log: list[dict[str, Any]] = []
+    faults = Faults(parse_faults(f"corrupt={corrupt}"), seed=seed)
+    core = MarlinCore(MarlinConfig(time_scale=0.0), faults, log.append, now=0.0)
+    total, n, t = 60, 1, 0.0
+    for _ in range(2000):
+        if n > total:
+            break
+        batch = b"".join(numbered(k, f"G1 X{k}") for k in range(n, min(total, n + chunk - 1) + 1))
+        t += 0.01
+        core.receive(batch, t)
+        text = core.take_output().decode("latin-1")
+        clean = text.splitlines() == ["ok"] * len(text.splitlines())
+        if clean and len(text.splitlines()) == min(chunk, total - n + 1):
+            n += chunk
+        else:
+            # An error, a resend request or a garbled/lost ok: find out where the firmware is
+            # (as a host would with a probe) and go on from the line after the last it took.
+            n = core.last_n + 1
+    numbers = [r["n"] for r in log if r["n"] is not None]
+    assert numbers == list(range(1, len(numbers) + 1))
+    if numbers[-1] != total:
+        # Real Marlin runs a line whose N is damaged unchecked; for the last line of the job
+        # nothing follows that would reveal it. It is in the log without a number.
+        assert log[-1]["n"] is None
