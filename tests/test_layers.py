@@ -8,6 +8,7 @@ quadratic's level sets drawn as fine ellipses or strips by shapely.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,7 +28,7 @@ from camber.slicer.layers import (
     section_rings,
     slice_layers,
 )
-from camber.slicer.mesh import LoadedMesh, PlacedMesh, place
+from camber.slicer.mesh import LoadedMesh, PlacedMesh, load_mesh, place
 from camber.slicer.profile import Profile
 from camber.slicer.surfaces import Planar, Quadratic, Surface
 
@@ -433,3 +434,17 @@ def test_any_surface_family_slices_exactly() -> None:
         expected = inside[1:-1, 1:-1].sum() * cell + inside[[0, -1], :].sum() * cell / 2 \
             + inside[1:-1, [0, -1]].sum() * cell / 2
         assert layer.region.area == pytest.approx(expected, abs=0.02 * 600 + 0.5), layer.k
+
+
+def test_shared_models_slice_to_their_volume(shared_models: Path) -> None:
+    """The real models (broken ones included) slice, and the layers hold the part's volume."""
+    for path in sorted(shared_models.glob("*.stl")):
+        placed = place(load_mesh(path), PROFILE)
+        surfaces: list[Surface] = [Planar()]
+        if len(placed.faces) < 20_000:
+            surfaces.append(Quadratic(-0.005, -0.005, CX, CY))
+        for surface in surfaces:
+            layers = slice_layers(placed, surface, H)
+            assert all(layer.region.is_valid for layer in layers), path.name
+            sliced = sum(layer.region.area for layer in layers) * H
+            assert sliced == pytest.approx(placed.volume, rel=0.01), (path.name, surface.spec())
