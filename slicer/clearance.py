@@ -99,9 +99,30 @@ class CheckReport:
             "summary": dict(self.summary),
         }
 
+    def by_what(self) -> dict[str, dict[str, Any]]:
+        """Per colliding part or limit: records, moves, layer range and the worst record."""
+        out: dict[str, dict[str, Any]] = {}
+        for v in self.violations:
+            d = out.setdefault(v.what, {"records": 0, "moves": 0, "first_layer": v.layer,
+                                        "last_layer": v.layer, "worst": v})
+            d["records"] += 1
+            d["moves"] += v.count
+            d["first_layer"] = min(d["first_layer"], v.layer)
+            d["last_layer"] = max(d["last_layer"], v.layer)
+            if v.amount > d["worst"].amount:
+                d["worst"] = v
+        return out
+
     def lines(self, limit: int = 20) -> list[str]:
-        """Human-readable report lines (at most `limit` records, then a count of the rest)."""
-        out = [v.line() for v in self.violations[:limit]]
+        """Human-readable report lines: one summary per part or limit (layers, worst place),
+        then the records in toolpath order (at most `limit`, then a count of the rest)."""
+        out = []
+        for what, d in self.by_what().items():
+            w = d["worst"]
+            out.append(f"{what}: {d['moves']} moves in {d['records']} runs, layers "
+                       f"{d['first_layer']}..{d['last_layer']}; worst {w.amount:.3f} {w.unit} "
+                       f"at layer {w.layer} x={w.x:.2f} y={w.y:.2f} z={w.z:.2f}")
+        out += [v.line() for v in self.violations[:limit]]
         if len(self.violations) > limit:
             out.append(f"... and {len(self.violations) - limit} more")
         return out
@@ -111,6 +132,8 @@ class CheckReport:
 TEST_SPACING = 0.5
 #: Fine heightmap cell (mm); material samples are laid at half of it.
 CELL = 0.25
+#: Head collisions this many moves apart (in one layer) are merged into one record.
+MERGE_GAP = 12
 #: Allowance (mm) for z - S departing from its chord between the filter's samples.
 SAG = 0.005
 
@@ -307,7 +330,7 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
             part = head.part_name(np.minimum(hits.radius, head.radius))
             clearance += merge_runs(tests.move[hits.index], hits.amount,
                                     tests.xyz[hits.index], toolpath,
-                                    [head.name_of(int(i)) for i in part], "mm")
+                                    [head.name_of(int(i)) for i in part], "mm", gap=MERGE_GAP)
         g_idx, g_amt = gantry_hits(head, coarse_tests, ends, tolerance)
         clearance += merge_runs(coarse_tests.move[g_idx], g_amt, coarse_tests.xyz[g_idx],
                                 toolpath, "gantry", "mm")
@@ -330,7 +353,8 @@ def merge_runs(moves: np.ndarray, amounts: np.ndarray, where: np.ndarray, toolpa
         what: the name of the colliding part or limit, or (M,) names per entry (a run is
             then named after its worst entry).
         unit: "mm" or "deg".
-        gap: moves whose indices differ by at most this belong to one run.
+        gap: moves whose indices differ by at most this belong to one run (`count` counts
+            the violating moves only).
 
     Returns:
         One :class:`Violation` per run, worst point and amount of the run, in toolpath order.
