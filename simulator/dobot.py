@@ -137,7 +137,8 @@ class DobotCore:
 
     def _power_on(self, now: float) -> None:
         self.rx = bytearray()
-        self._out = bytearray()
+        if not hasattr(self, "_out"):
+            self._out = bytearray()  # replies already sent stay sent across a reset
         self.queue: deque[_Queued] = deque()
         self.running: _Running | None = None
         self.queue_running = True

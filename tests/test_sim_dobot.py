@@ -198,3 +198,60 @@ def test_inverse_kinematics_round_trip(j1: float, j2: float, j3: float) -> None:
     joints, alarm = inverse(ARM, x, y, z)
     assert alarm == 0 and joints is not None
     assert math.dist(forward(ARM, joints), (x, y, z)) < 1e-6
+
+
+def test_dobot_reset_at_loses_the_queue(sim_factory) -> None:  # type: ignore[no-untyped-def]
+    sim = sim_factory("dobot", args=["--faults", "reset-at=3"])
+    arm = Arm(sim.port)
+    for k in range(3):
+        arm.ptp(210 + k, 0, 0)
+    assert arm.index() == 0  # the arm rebooted: indices start over
+    assert arm.pose()[:3] == (200.0, 0.0, 50.0)
+    assert len(sim.records()) == 2
+    assert arm.ptp(220, 0, 0) == 1
+
+
+def test_dobot_disconnect_at(sim_factory) -> None:  # type: ignore[no-untyped-def]
+    sim = sim_factory("dobot", args=["--faults", "disconnect-at=2", "--reconnect-after", "0.2"])
+    arm = Arm(sim.port)
+    arm.ptp(210, 0, 0)
+    arm.s.write(frame(84, 3, struct.pack("<Bffff", 2, 220, 0, 0, 0)))
+    with pytest.raises(serial.SerialException):
+        for _ in range(50):
+            arm.s.read(1)
+    arm.s.close()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        try:
+            again = Arm(sim.port)
+            break
+        except (serial.SerialException, OSError):
+            time.sleep(0.1)
+    assert again.index() == 1  # the arm kept its state; the second move never ran
+    assert sim.stop()["disconnects"] == 1
+    again.s.close()
+
+
+def test_dobot_corrupt_frames_get_no_reply(sim_factory) -> None:  # type: ignore[no-untyped-def]
+    sim = sim_factory("dobot", args=["--faults", "corrupt=0.02", "--seed", "3"])
+    arm = Arm(sim.port)
+    for _ in range(100):
+        arm.s.write(frame(246, 0))
+        time.sleep(0.001)
+    time.sleep(0.2)
+    data = arm.s.read(arm.s.in_waiting)
+    good = data.count(frame(246, 0, struct.pack("<Q", 0)))
+    summary = sim.stop()
+    assert summary["bad_checksum"] > 0 and summary["faults"]["corrupt_out"] > 0
+    assert good < 100 - summary["bad_checksum"] + 1
+
+
+def test_queue_stop_and_start(sim_factory) -> None:  # type: ignore[no-untyped-def]
+    sim = sim_factory("dobot")
+    arm = Arm(sim.port)
+    arm.ask(frame(241, 1))  # stop: commands wait in the queue
+    arm.ptp(230, 0, 0)
+    assert arm.index() == 0 and arm.left() == 31
+    arm.ask(frame(240, 1))
+    assert arm.index() == 1
+    assert sim.records()[0]["pos"] == [230.0, 0.0, 0.0]
