@@ -60,12 +60,42 @@ class PathSettings:
     min_ring_length: float | None = None  # rings shorter than this are dropped (mm); None: 2 w
 
 
-def _window_intersections(regions: NDArray[np.object_], n: int) -> NDArray[np.object_]:
-    """W[i] = intersection of regions[i .. i+n-1] for i in 0..L-n; (L-n+1,) geometries."""
-    w = regions.copy()
-    for m in range(1, n):
-        w = shapely.intersection(w[:-1], regions[m : m + len(w) - 1])
-    return w
+def interior_masks(regions: Sequence[BaseGeometry], top_layers: int,
+                   bottom_layers: int) -> NDArray[np.object_]:
+    """Where each layer is interior, i.e. needs no skin: (L,) geometries.
+
+    That is the intersection of the ``top_layers`` regions above and the ``bottom_layers``
+    regions below (beyond the first or last layer there is no part, so nothing of the first
+    ``bottom_layers`` and last ``top_layers`` layers is interior). With W_m[i] the intersection
+    of regions i .. i+m-1 (built up once for every m), up[k] = W_T[k+1], down[k] = W_B[k-B].
+    """
+    r = np.empty(len(regions), dtype=object)
+    r[:] = list(regions)
+    n_layers = len(r)
+    empty = shapely.Polygon()
+    need = max(top_layers, bottom_layers)
+    windows: dict[int, NDArray[np.object_]] = {1: r}
+    w = r
+    for m in range(2, need + 1):
+        if len(w) < 2:
+            break
+        w = shapely.intersection(w[:-1], r[m - 1 :])
+        windows[m] = w
+    up = r.copy()  # T = 0: no top skin, "the part above" is everything in this layer
+    down = r.copy()
+    if top_layers > 0:
+        up = np.full(n_layers, empty, dtype=object)
+        if n_layers > top_layers:
+            up[: n_layers - top_layers] = windows[top_layers][1:]
+    if bottom_layers > 0:
+        down = np.full(n_layers, empty, dtype=object)
+        if n_layers > bottom_layers:
+            down[bottom_layers:] = windows[bottom_layers][: n_layers - bottom_layers]
+    if top_layers == 0:
+        return down
+    if bottom_layers == 0:
+        return up
+    return np.asarray(shapely.intersection(up, down), dtype=object)
 
 
 def solid_masks(regions: Sequence[BaseGeometry], top_layers: int,
@@ -73,26 +103,46 @@ def solid_masks(regions: Sequence[BaseGeometry], top_layers: int,
     """Where each layer must be solid: (L,) geometries.
 
     Layer k is solid where the part ends within ``top_layers`` layers above it or
-    ``bottom_layers`` layers below it: region_k minus (the intersection of the regions above)
-    intersected with (the intersection of the regions below). Beyond the first or last layer
-    there is no part, so the first ``bottom_layers`` and last ``top_layers`` layers are solid.
+    ``bottom_layers`` layers below it: region_k minus :func:`interior_masks`.
     """
     r = np.empty(len(regions), dtype=object)
     r[:] = list(regions)
-    n_layers = len(r)
-    empty = shapely.Polygon()
-    up = r.copy()  # T = 0: no top skin, "the part above" is everything in this layer
-    down = r.copy()
-    if top_layers > 0:
-        up = np.full(n_layers, empty, dtype=object)
-        if n_layers > top_layers:
-            up[: n_layers - top_layers] = _window_intersections(r[1:], top_layers)
-    if bottom_layers > 0:
-        down = np.full(n_layers, empty, dtype=object)
-        if n_layers > bottom_layers:
-            down[bottom_layers:] = _window_intersections(r[:-1], bottom_layers)
-    keep = shapely.intersection(up, down)
-    return np.asarray(shapely.difference(r, keep), dtype=object)
+    return np.asarray(shapely.difference(r, interior_masks(r, top_layers, bottom_layers)),
+                      dtype=object)
+
+
+def _scanline_crossings(area: BaseGeometry, pos: FloatArray,
+                        across: int) -> tuple[NDArray[np.int64], FloatArray] | None:
+    """Where the scanlines u = pos[j] (u = coordinate ``across``) cross the rings of ``area``.
+
+    Returns (line index j, along-coordinate v) of every crossing sorted by (j, v), or None when
+    some line has an odd number of crossings (a degenerate ring). Each edge counts the lines
+    in [min(u0, u1), max(u0, u1)), so a vertex on a line is counted once.
+    """
+    polys = shapely.get_parts(area)
+    polys = polys[shapely.get_type_id(polys) == 3]
+    if len(polys) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    coords, idx = shapely.get_coordinates(shapely.get_rings(polys), return_index=True)
+    same = idx[1:] == idx[:-1]
+    a = coords[:-1][same]
+    b = coords[1:][same]
+    along = 1 - across
+    u0, u1 = a[:, across], b[:, across]
+    lo = np.minimum(u0, u1)
+    hi = np.maximum(u0, u1)
+    j0 = np.searchsorted(pos, lo, side="left")
+    j1 = np.searchsorted(pos, hi, side="left")
+    count = j1 - j0
+    edge = np.repeat(np.arange(len(a)), count)
+    j = j0[edge] + (np.arange(len(edge)) - np.repeat(np.cumsum(count) - count, count))
+    du = (u1 - u0)[edge]
+    v = a[edge, along] + (pos[j] - u0[edge]) * (b[edge, along] - a[edge, along]) / du
+    order = np.lexsort((v, j))
+    j, v = j[order], v[order]
+    if len(j) % 2 or np.any(j[0::2] != j[1::2]):
+        return None
+    return j, v
 
 
 def raster_segments(area: BaseGeometry, spacing: float, vertical: bool) -> FloatArray:
@@ -100,18 +150,40 @@ def raster_segments(area: BaseGeometry, spacing: float, vertical: bool) -> Float
 
     Lines run along x (``vertical`` False) or y, at positions (i + 1/2) * spacing across them,
     so sparse infill stacks from layer to layer. Returns (M, 2, 2) segments (start, end),
-    ordered by scanline with alternating direction (boustrophedon).
+    ordered by scanline with alternating direction (boustrophedon). The crossings of all ring
+    edges with all scanlines are computed at once with numpy (even-odd pairing).
     """
     if area.is_empty or spacing <= 0:
         return np.zeros((0, 2, 2))
     x0, y0, x1, y1 = area.bounds
     lo, hi = (x0, x1) if vertical else (y0, y1)
-    a0, a1 = (y0 - 1.0, y1 + 1.0) if vertical else (x0 - 1.0, x1 + 1.0)
     first = np.floor(lo / spacing - 0.5)
     pos = (np.arange(first, np.ceil(hi / spacing) + 1.0) + 0.5) * spacing
     pos = pos[(pos > lo) & (pos < hi)]
     if len(pos) == 0:
         return np.zeros((0, 2, 2))
+    along, across = (1, 0) if vertical else (0, 1)
+    found = _scanline_crossings(area, pos, across)
+    if found is None:
+        return _raster_segments_shapely(area, pos, vertical)
+    j, v = found
+    line = j[0::2]
+    va, vb = v[0::2], v[1::2]
+    keep = vb - va > 1e-6
+    line, va, vb = line[keep], va[keep], vb[keep]
+    odd = (line - (line.min() if len(line) else 0)) % 2 == 1
+    seg = np.empty((len(line), 2, 2))
+    seg[:, :, across] = pos[line][:, None]
+    seg[:, 0, along] = np.where(odd, vb, va)
+    seg[:, 1, along] = np.where(odd, va, vb)
+    order = np.lexsort((np.where(odd, -va, va), line))
+    return np.asarray(seg[order], dtype=float)
+
+
+def _raster_segments_shapely(area: BaseGeometry, pos: FloatArray, vertical: bool) -> FloatArray:
+    """The same as :func:`raster_segments` by shapely intersection (for degenerate rings)."""
+    x0, y0, x1, y1 = area.bounds
+    a0, a1 = (y0 - 1.0, y1 + 1.0) if vertical else (x0 - 1.0, x1 + 1.0)
     n = len(pos)
     coords = np.empty((n, 2, 2))
     if vertical:
@@ -121,8 +193,7 @@ def raster_segments(area: BaseGeometry, spacing: float, vertical: bool) -> Float
         coords[:, :, 1] = pos[:, None]
         coords[:, 0, 0], coords[:, 1, 0] = a0, a1
     lines = shapely.multilinestrings(shapely.linestrings(coords))
-    cut = shapely.intersection(lines, area)
-    parts = shapely.get_parts(cut)
+    parts = shapely.get_parts(shapely.intersection(lines, area))
     # LineStrings only (drop points where a line touches a corner, and empty parts)
     parts = parts[(shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)]
     if len(parts) == 0:
@@ -132,11 +203,11 @@ def raster_segments(area: BaseGeometry, spacing: float, vertical: bool) -> Float
     ends = np.append(starts[1:], len(idx)) - 1
     seg = np.stack([pts[starts], pts[ends]], axis=1)
     along, across = (1, 0) if vertical else (0, 1)
-    # Orient every segment along +axis, then order by scanline and alternate the direction.
     flip = seg[:, 0, along] > seg[:, 1, along]
     seg[flip] = seg[flip, ::-1]
-    line_no = np.round(seg[:, 0, across] / spacing - 0.5).astype(np.int64)
-    odd = (line_no - line_no.min()) % 2 == 1
+    spacing = pos[1] - pos[0] if n > 1 else 1.0
+    line_no = np.round((seg[:, 0, across] - pos[0]) / spacing).astype(np.int64)
+    odd = line_no % 2 == 1
     key = np.where(odd, -seg[:, 0, along], seg[:, 0, along])
     order = np.lexsort((key, line_no))
     seg = seg[order]
@@ -203,15 +274,19 @@ def plan_layers(regions: Sequence[BaseGeometry], settings: PathSettings) -> list
     r[:] = list(regions)
     # Drop near-collinear vertices (sections of a refined mesh have many): GEOS set operations
     # on nearly coincident boundaries of consecutive layers are otherwise very slow.
-    r = shapely.simplify(r, SIMPLIFY_TOL)
+    simple = shapely.simplify(r, SIMPLIFY_TOL, preserve_topology=False)
+    bad = ~shapely.is_valid(simple)
+    if bad.any():
+        simple[bad] = shapely.simplify(r[bad], SIMPLIFY_TOL)
+    r = simple
     min_len = settings.min_ring_length if settings.min_ring_length is not None else 2.0 * w
     walls = [shapely.buffer(r, -(i + 0.5) * w, join_style="mitre", mitre_limit=2.0)
              for i in range(settings.perimeters)]
     inner = shapely.buffer(r, -settings.perimeters * w, join_style="mitre", mitre_limit=2.0) \
         if settings.perimeters > 0 else r
-    solid = solid_masks(r, settings.top_layers, settings.bottom_layers)
-    skin_area = shapely.intersection(inner, solid)
-    fill_area = shapely.difference(inner, solid)
+    interior = interior_masks(r, settings.top_layers, settings.bottom_layers)
+    skin_area = shapely.difference(inner, interior)
+    fill_area = shapely.intersection(inner, interior)
     density = min(max(settings.infill, 0.0), 1.0)
     out: list[LayerPaths] = []
     for k in range(n_layers):
