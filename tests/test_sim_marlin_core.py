@@ -209,3 +209,14 @@ def test_a_correct_host_gets_every_line_once_in_order(seed: int, corrupt: float,
         # Real Marlin runs a line whose N is damaged unchecked; for the last line of the job
         # nothing follows that would reveal it. It is in the log without a number.
         assert log[-1]["n"] is None
+
+
+def test_four_line_command_buffer_then_the_ring() -> None:
+    """The main loop reads up to 4 commands before running the first; B counts the free ones."""
+    core, _ = make(advanced_ok=True, time_scale=1.0)
+    core.receive(b"G4 S1\n" + numbered(1, "G1 X1") + numbered(2, "G1 X2") + numbered(3, "G1 X3")
+                 + numbered(4, "G1 X4"), 0.0)
+    assert len(core.cmdq) == 4 and bytes(core.rx) == numbered(4, "G1 X4")
+    run_until(core, 1.0)
+    assert out(core) == ["ok P15 B0", "ok N1 P14 B0", "ok N2 P13 B1", "ok N3 P12 B2",
+                         "ok N4 P11 B3"]
