@@ -140,6 +140,7 @@ def run(settings: SimSettings) -> int:
         summary: dict[str, Any] = {"firmware": kind, **core.summary(),
                                    "logged": log.count,
                                    "bytes_in": server.bytes_in, "bytes_out": server.bytes_out,
+                                   "dropped_out_bytes": server.dropped_out,
                                    "opens": server.opens, "disconnects": server.disconnects,
                                    "elapsed_s": round(time.monotonic() - start, 3),
                                    "settings": {"baud": settings.baud,

@@ -24,6 +24,7 @@ from .errors import SimulatorInputError
 
 POLL_S = 0.02  # how often a closed device is checked for a new opener (s)
 BOOT_DELAY_S = 0.05  # between the open and the banner (pyserial flushes input on open) (s)
+MAX_PENDING_LINES = 20000  # output kept for a program that does not read
 
 
 class Core(Protocol):
@@ -105,6 +106,7 @@ class Server:
         self.disconnects = 0
         self.bytes_in = 0
         self.bytes_out = 0
+        self.dropped_out = 0
         self._in: deque[bytes] = deque()  # read from the host, not yet delivered
         self._in_clock = 0.0  # when the last delivered input byte finished arriving
         self._out: deque[tuple[float, bytes]] = deque()  # (eligible time, line)
@@ -142,8 +144,8 @@ class Server:
             times.append(deadline)
         if self._in:
             times.append(self._in_clock + max(self.byte_s, 0.001))
-        if self._out:
-            times.append(self._next_write_time())
+        if self._out and self._next_write_time() > now:
+            times.append(self._next_write_time())  # when due, select waits for writability
         if not self.connected:
             times.append(self._next_poll)
         if self._boot_at is not None:
@@ -250,6 +252,9 @@ class Server:
     def _collect(self, now: float) -> None:
         data = self.core.take_output()
         if not data or not self.connected:
+            return
+        if len(self._out) > MAX_PENDING_LINES:  # the program is not reading: drop, as USB does
+            self.dropped_out += len(data)
             return
         ready = now + self.latency_s
         start = 0
