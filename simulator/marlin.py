@@ -56,8 +56,9 @@ _ACCEPTED = {
                        280, 300, 301, 302, 304, 420, 500, 501, 502, 851, 900)
 } | {("G", n) for n in (21, 90, 91, 92)} | {("T", 0)}
 
-_WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
-_CODE = re.compile(r"\s*([GMT])\s*(\d+)")
+# GCODE_CASE_INSENSITIVE (on by default in Marlin 2.1): `g1 x10` is `G1 X10`.
+_WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))", re.IGNORECASE)
+_CODE = re.compile(r"\s*([GMT])\s*(\d+)", re.IGNORECASE)
 
 Wait = Generator[float, None, None]  # a command handler yields the real time it wants to wake at
 
@@ -531,8 +532,8 @@ class MarlinCore:
             self._record(line, text, self._now)
             self._ok(line, self._now)
             return
-        letter, code = m.group(1), int(m.group(2))
-        params = {k: float(v) for k, v in _WORD.findall(text[m.end():])}
+        letter, code = m.group(1).upper(), int(m.group(2))
+        params = {k.upper(): float(v) for k, v in _WORD.findall(text[m.end():])}
         handler = getattr(self, f"_{letter}{code}", None)
         extra: dict[str, Any] = {}
         if handler is not None:

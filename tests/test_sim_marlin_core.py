@@ -220,3 +220,11 @@ def test_four_line_command_buffer_then_the_ring() -> None:
     run_until(core, 1.0)
     assert out(core) == ["ok P15 B0", "ok N1 P14 B0", "ok N2 P13 B1", "ok N3 P12 B2",
                          "ok N4 P11 B3"]
+
+
+def test_lower_case_gcode_and_unknown_text_without_n_and_checksum() -> None:
+    core, log = make()
+    core.receive(b"g1 x12 y3\n" + numbered(1, "M777 P1") + b"hello\n", 0.0)
+    assert log[0]["pos"] == [12.0, 3.0, 0.0]
+    assert out(core) == ["ok", 'echo:Unknown command: "M777 P1"', "ok",
+                         'echo:Unknown command: "hello"', "ok"]
