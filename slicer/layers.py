@@ -10,6 +10,11 @@ Also here, for the other stages:
 - :func:`section_rings`: the chained 3-D loops of any set of offsets (points on the part's
   surface and on S + offset), e.g. for the clearance check or a plan picture.
 - :func:`prepare`: the refined mesh and its sheared heights, reusable for several calls.
+- :func:`camber.slicer.verticals.part_z_range` (module :mod:`.verticals`): the part's bottom and
+  top z over arrays of XY points, e.g. for flow near the bed or above a planar base.
+
+The last layer's region can be empty where the part's top lies in the lower half of that layer;
+a layer whose surface misses the part has an empty MultiPolygon.
 """
 
 from __future__ import annotations

@@ -31,6 +31,7 @@ from camber.slicer.layers import (
 from camber.slicer.mesh import LoadedMesh, PlacedMesh, load_mesh, place
 from camber.slicer.profile import Profile
 from camber.slicer.surfaces import Planar, Quadratic, Surface
+from camber.slicer.verticals import VerticalIndex, part_z_range
 
 H = 0.2
 PROFILE: Profile = load_profile("marlin-generic")
@@ -448,3 +449,34 @@ def test_shared_models_slice_to_their_volume(shared_models: Path) -> None:
             assert all(layer.region.is_valid for layer in layers), path.name
             sliced = sum(layer.region.area for layer in layers) * H
             assert sliced == pytest.approx(placed.volume, rel=0.01), (path.name, surface.spec())
+
+
+def test_part_z_range_over_xy_points() -> None:
+    """Bottom and top of the part over XY points: a ball, a mushroom's overhang, a hole."""
+    R = 10.0
+    ball = placed_of(trimesh.creation.icosphere(subdivisions=5, radius=R))
+    centre = ball.mesh.centroid
+    rng = np.random.default_rng(1)
+    r = R * np.sqrt(rng.random(2000)) * 0.98
+    phi = rng.random(2000) * 2 * np.pi
+    x, y = centre[0] + r * np.cos(phi), centre[1] + r * np.sin(phi)
+    bottom, top = part_z_range(ball, x, y)
+    half = np.sqrt(R * R - r * r)
+    assert np.allclose(top, centre[2] + half, atol=0.02)
+    assert np.allclose(bottom, centre[2] - half, atol=0.02)
+    far_b, far_t = part_z_range(ball, np.array([centre[0] + R + 1, 0.0]), np.array([centre[1], 0]))
+    assert np.isnan(far_b).all() and np.isnan(far_t).all()
+
+    stem = trimesh.creation.box(bounds=[[-2, -2, 0], [2, 2, 5]])
+    cap = trimesh.creation.box(bounds=[[-8, -8, 5], [8, 8, 7]])
+    hole = trimesh.creation.cylinder(1.0, 30, sections=32)
+    mushroom = trimesh.boolean.difference(
+        [trimesh.boolean.union([stem, cap], engine="manifold"), hole], engine="manifold")
+    placed = placed_of(mushroom)
+    index = VerticalIndex(placed.vertices, placed.faces)
+    gx, gy = np.meshgrid([CX - 6, CX - 1.5, CX], [CY - 6, CY])
+    b, t = index.z_range(gx, gy)
+    assert b.shape == gx.shape
+    assert b[0, 0] == pytest.approx(5.0) and t[0, 0] == pytest.approx(7.0)  # under the cap
+    assert b[1, 1] == pytest.approx(0.0) and t[1, 1] == pytest.approx(7.0)  # through the stem
+    assert np.isnan(b[1, 2]) and np.isnan(t[1, 2])  # the hole
