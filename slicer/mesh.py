@@ -137,6 +137,12 @@ def _read(path: Path, shown: str) -> tuple[NDArray[np.float64], NDArray[np.int64
             raw = load_stl_binary(io.BytesIO(data))
             return (np.asarray(raw["vertices"], dtype=np.float64),
                     np.asarray(raw["faces"], dtype=np.int64))
+        # ASCII STL: names and comments may be in any encoding; trimesh would need a charset
+        # detector for anything but UTF-8, and the numbers are ASCII anyway
+        data = data.decode("utf-8", errors="replace").encode("utf-8")
+    elif ext == "":
+        raise SlicerInputError("no file name extension: cannot tell the mesh format "
+                               "(use .stl, .obj or .3mf)", shown)
     elif ext not in trimesh.available_formats():
         raise SlicerInputError(f"unknown mesh format '.{ext}' (use STL, OBJ or 3MF)", shown)
     try:

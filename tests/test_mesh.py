@@ -209,3 +209,21 @@ def test_small_hole_is_filled(tmp_path: Path) -> None:
     assert loaded.mesh.is_watertight
     assert loaded.volume == pytest.approx(1000.0)
     assert any("filled holes" in w for w in loaded.warnings)
+
+
+def test_ascii_stl_in_any_encoding_and_binary_with_solid_header(tmp_path: Path) -> None:
+    text = _box(tmp_path, "a.stl", file_type="stl_ascii").read_bytes()
+    latin = tmp_path / "latin.stl"
+    latin.write_bytes(text.replace(b"solid", b"solid caf\xe9 \xff", 1))
+    assert load_mesh(latin).volume == pytest.approx(1000.0)
+    binary = bytearray(_box(tmp_path, "b.stl").read_bytes())
+    binary[:80] = b"solid exported by a CAD program".ljust(80, b" ")
+    tricky = tmp_path / "tricky.stl"
+    tricky.write_bytes(bytes(binary))
+    assert load_mesh(tricky).volume == pytest.approx(1000.0)
+
+
+def test_no_extension_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "part"
+    path.write_bytes(_box(tmp_path).read_bytes())
+    _refused(path, "no file name extension")
