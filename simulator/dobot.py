@@ -15,6 +15,8 @@ multiplied by `time_scale`. GetQueuedCmdCurrentIndex is the index of the last fi
 the inverse-kinematics alarm (0x11 no solution, 0x12 beyond a joint limit): the move is skipped
 and the alarm stays set (GetAlarmsState, 16 bytes of alarm bits) until ClearAllAlarmsState.
 A queued command that finds the queue full gets a reply with no index and is not queued.
+Motion commands sent without the queued bit are queued all the same (their reply has no index);
+SetEMotor without it changes the extruder speed at once.
 
 Log records (executed commands): ``{"i", "cmd", "t", "pos", "e", "index"[, "alarm"]}`` where cmd
 is like ``SetPTPCmd mode=2 x=200.000 y=0.000 z=0.000 r=0.000`` and e counts extruder-motor
@@ -265,6 +267,11 @@ class DobotCore:
             if len(params) < size:
                 return  # a short frame: the arm ignores it
             vals = dict(zip(names, struct.unpack("<" + fmt, params[:size]), strict=True))
+            if not queued and cmd_id == EMOTOR:  # an immediate extruder speed change
+                self.emotor_speed = float(vals["speed"]) if vals["enable"] else 0.0
+                self._record(cmd_id, {k: float(v) for k, v in vals.items()}, now, None)
+                self._reply(cmd_id, ctrl)
+                return
             if queued or cmd_id in MOTION:
                 if self._left_space() <= 0:
                     self.stats["queue_overflows"] += 1

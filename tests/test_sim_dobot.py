@@ -255,3 +255,14 @@ def test_queue_stop_and_start(sim_factory) -> None:  # type: ignore[no-untyped-d
     arm.ask(frame(240, 1))
     assert arm.index() == 1
     assert sim.records()[0]["pos"] == [230.0, 0.0, 0.0]
+
+
+def test_immediate_emotor_and_unqueued_move(sim_factory) -> None:  # type: ignore[no-untyped-def]
+    sim = sim_factory("dobot")
+    arm = Arm(sim.port)
+    assert arm.ask(frame(135, 1, struct.pack("<BBi", 0, 1, 100))) == (135, 1, b"")
+    assert arm.ask(frame(84, 1, struct.pack("<Bffff", 2, 210, 0, 50, 0))) == (84, 1, b"")
+    assert arm.index() == 1
+    recs = sim.records()
+    assert recs[0]["cmd"] == "SetEMotor index=0 enable=1 speed=100" and recs[0]["index"] is None
+    assert recs[1]["e"] == pytest.approx(100 * 10 / 100)  # 10 mm at 100 mm/s
