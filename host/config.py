@@ -80,7 +80,9 @@ class JobsConfig(_Strict):
     """How jobs run."""
 
     require_confirmation: bool = False  # wait for POST /api/printer/start_next before each job
-    on_shutdown: Literal["pause", "finish"] = "pause"  # what SIGTERM does to a running job
+    # What SIGTERM does to a printing job: pause it (after whole lines), let it finish (a second
+    # signal pauses), or cancel it (heaters off, head lifted).
+    on_shutdown: Literal["pause", "finish", "cancel"] = "pause"
     slice_timeout_s: float = Field(900.0, gt=0)
 
 

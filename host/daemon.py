@@ -227,9 +227,18 @@ class Daemon:
     def status(self) -> dict[str, Any]:
         """`GET /api/status`."""
         active = self.store.active()
+        printer = self.printer_status()
+        job = active.to_dict() if active else None
+        live = printer.get("job")
+        if job is not None and isinstance(live, dict):  # fresher than the database's copy
+            for k in ("progress", "layer", "layer_count"):
+                if live.get(k) is not None:
+                    job[k] = live[k]
+            job["elapsed_s"] = live.get("elapsed_s")
+            job["remaining_s"] = live.get("remaining_s")
         return {
-            "printer": self.printer_status(),
-            "job": active.to_dict() if active else None,
+            "printer": printer,
+            "job": job,
             "queue": [j.to_dict() for j in self.store.queue()],
             "daemon": {"version": self.version, "uptime_s": round(time.time() - self.started, 1),
                        "inbox": str(self.inbox_dir), "data": str(self.data),

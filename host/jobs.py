@@ -53,6 +53,7 @@ CREATE TABLE IF NOT EXISTS history (
     message TEXT NOT NULL DEFAULT ''
 );
 CREATE INDEX IF NOT EXISTS history_job ON history(job_id);
+CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state);
 """
 
 
@@ -130,13 +131,24 @@ class JobStore:
         return _row_to_job(row)
 
     def all_jobs(self, states: tuple[str, ...] | None = None) -> list[Job]:
-        """Jobs (all, or those in `states`): pending ones in queue order, then the rest by id."""
-        rows = self._db.execute("SELECT * FROM jobs ORDER BY id").fetchall()
+        """Jobs (all, or those in `states`): the printing one, the queue in order, then the
+        finished ones, newest first."""
+        if states is None:
+            rows = self._db.execute("SELECT * FROM jobs ORDER BY id").fetchall()
+        else:
+            marks = ", ".join("?" for _ in states)
+            rows = self._db.execute(f"SELECT * FROM jobs WHERE state IN ({marks}) ORDER BY id",
+                                    tuple(states)).fetchall()
         jobs = [_row_to_job(r) for r in rows]
-        if states is not None:
-            jobs = [j for j in jobs if j.state in states]
-        return sorted(jobs, key=lambda j: (j.state not in PENDING,
-                                           j.position if j.state in PENDING else j.id))
+
+        def order(j: Job) -> tuple[int, float]:
+            if j.state in ACTIVE:
+                return (0, j.id)
+            if j.state in PENDING:
+                return (1, j.position)
+            return (2, -j.id)  # history: newest first
+
+        return sorted(jobs, key=order)
 
     def queue(self) -> list[Job]:
         """The pending jobs (queued, slicing, ready) in queue order."""

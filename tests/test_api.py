@@ -196,3 +196,32 @@ async def test_websocket_console_start_pause_resume(daemon: Serve) -> None:
                 in ("done", "failed") for e in es), timeout=60)
             final = [e for e in done if e["type"] == "job" and e["data"]["id"] == job_id][-1]
             assert final["data"]["state"] == "done", final
+
+
+def test_cancel_printing_job_and_emergency_stop(daemon: Serve) -> None:
+    """Cancel mid-print ends the job `cancelled` (the printer stays usable); the next job
+    starts on confirmation and emergency stop fails it with a reason."""
+    ids = []
+    for name in ("one.gcode", "two.gcode"):
+        st, body = daemon.upload("/api/jobs", name, _slow_gcode(300))
+        assert st == 201
+        ids.append(body["id"])
+    daemon.wait_job(lambda js: all(j["state"] == "ready" for j in js))
+    assert daemon.request("POST", "/api/printer/start_next")[0] == 200
+    daemon.wait_job(lambda js: js[0]["id"] == ids[0] and js[0]["state"] == "printing")
+    _, status = daemon.request("GET", "/api/status")
+    assert status["job"]["id"] == ids[0] and [j["id"] for j in status["queue"]] == [ids[1]]
+    assert daemon.request("POST", f"/api/jobs/{ids[0]}/cancel")[0] == 200
+    jobs = daemon.wait_job(lambda js: any(j["id"] == ids[0] and j["state"] != "printing"
+                                          for j in js))
+    one = next(j for j in jobs if j["id"] == ids[0])
+    assert one["state"] == "cancelled", one
+    time.sleep(0.5)
+    assert next(j for j in daemon.jobs() if j["id"] == ids[1])["state"] == "ready"
+    assert daemon.request("POST", "/api/printer/start_next")[0] == 200
+    daemon.wait_job(lambda js: any(j["id"] == ids[1] and j["state"] == "printing" for j in js))
+    assert daemon.request("POST", "/api/printer/emergency_stop")[0] == 200
+    jobs = daemon.wait_job(lambda js: any(j["id"] == ids[1] and j["state"] not in
+                                          ("printing", "paused") for j in js))
+    two = next(j for j in jobs if j["id"] == ids[1])
+    assert two["state"] == "failed" and two["reason"], two
