@@ -314,29 +314,36 @@ def _join_open(open_ids: IntArray, start_pts: FloatArray, bounds: IntArray,
     """Greedily join open chains of one plane end to start across gaps below `gap_tol` (mm).
 
     Returns groups of chain ids in joining order and whether each group closes. Open chains are
-    rare (holes in a mesh), so this plain loop over chains costs nothing.
+    rare (holes in a mesh); a k-d tree of the chain heads of each plane keeps a badly broken
+    mesh with many of them cheap.
     """
+    from scipy.spatial import cKDTree
+
     groups: list[tuple[list[int], bool]] = []
     by_plane: dict[int, list[int]] = {}
     for c in open_ids.tolist():
         by_plane.setdefault(int(ring_plane[c]), []).append(c)
     for chains in by_plane.values():
-        left = set(chains)
-        heads = {c: start_pts[bounds[c]] for c in chains}
-        while left:
-            first = min(left)
-            left.discard(first)
-            group = [first]
+        heads = np.array([start_pts[bounds[c]][:2] for c in chains])
+        tree = cKDTree(heads)
+        used = np.zeros(len(chains), dtype=bool)
+        for i in range(len(chains)):
+            if used[i]:
+                continue
+            used[i] = True
+            group = [i]
+            closed = False
             while True:
-                end = tail_of[group[-1]][:2]
-                if np.hypot(*(end - heads[first][:2])) <= gap_tol:
-                    groups.append((group, True))
+                end = tail_of[chains[group[-1]]][:2]
+                if np.hypot(*(end - heads[i])) <= gap_tol:
+                    closed = True
                     break
-                best = min(left, key=lambda c: float(np.hypot(*(heads[c][:2] - end))),
-                           default=None)
-                if best is None or np.hypot(*(heads[best][:2] - end)) > gap_tol:
-                    groups.append((group, False))
+                near = tree.query_ball_point(end, gap_tol)
+                free = [j for j in near if not used[j]]
+                if not free:
                     break
-                left.discard(best)
-                group.append(best)
+                j = min(free, key=lambda j: float(np.hypot(*(heads[j] - end))))
+                used[j] = True
+                group.append(j)
+            groups.append(([chains[g] for g in group], closed))
     return groups
