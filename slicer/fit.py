@@ -102,30 +102,45 @@ def head_clears(surface: Surface, footprint: FloatArray, head: HeadModel,
     return True
 
 
+def _printed_deviation(g: FloatArray, lo: float, h: float) -> FloatArray:
+    """(..., P) true top minus printed top, z - S units (mm), for layers c_k = lo + h (k + 1)
+    (`lo` broadcast against g): the printed top is the highest layer whose mid-surface
+    c_k - h/2 lies under the true top."""
+    k = np.floor((g - lo) / h - 0.5 + 1e-9)
+    return np.asarray(g - (lo + h * (np.maximum(k, 0) + 1.0)), dtype=float)
+
+
 def top_deviation(pts: FloatArray, w: FloatArray, sheared_all: FloatArray,
-                  surface: Surface, layer_height: float) -> dict[str, float]:
+                  surface: Surface, layer_height: float, phases: int = 50) -> dict[str, float]:
     """How far the printed top lies from the true top at the samples (mm).
 
-    Layers are z = S + c_k, c_k = min(z - S) + h (k + 1) over the part (as the slicer makes
+    Layers are z = S + c_k with c_k = min(z - S) + h (k + 1) over the part (as the slicer makes
     them); at a top point the highest layer whose mid-surface c_k - h/2 lies in the part is
-    the printed top. Returns (mm unless said): ``rms_mm`` and ``max_mm`` (area-weighted RMS
-    and largest |deviation|), ``offset_mm`` (the mean: a uniform height error, set by where
-    the layers happen to fall), ``shape_rms_mm`` (RMS about the mean: the stair steps) and
-    ``steps`` (how many layer steps the top spans: the range of z - S over it divided by h).
+    the printed top. Returns (mm unless said):
+
+    - ``rms_mm``, ``max_mm``: area-weighted RMS and largest |deviation| with those layers;
+    - ``best_phase_rms_mm``: the RMS with the layers shifted by the best fraction of a layer
+      (``best_phase_mm``): the stair-step error of the surface family itself, free of where
+      the layers happen to fall (a top parallel to the layers can then be hit exactly);
+    - ``steps``: how many layer steps the top spans (the range of z - S over it, over h).
     """
+    h = layer_height
     lo = float(sheared_all.min())
     g = pts[:, 2] - surface.height(pts[:, 0], pts[:, 1])
-    k = np.floor((g - lo - layer_height + 0.5 * layer_height) / layer_height + 1e-9)
-    printed = lo + layer_height * (np.maximum(k, 0) + 1.0)
-    dev = g - printed
     ww = w / w.sum()
-    mean = float(np.sum(ww * dev))
+    dev = _printed_deviation(g, lo, h)
+    stride = max(1, len(g) // 20000)  # the phase scan on at most ~20k samples
+    gs, ws = g[::stride], ww[::stride] / ww[::stride].sum()
+    shift = np.arange(phases)[:, None] * (h / phases)
+    dev_p = _printed_deviation(gs[None, :], lo - shift, h)  # (phases, P)
+    rms_p = np.sqrt((ws[None, :] * dev_p * dev_p).sum(axis=1))
+    best = int(np.argmin(rms_p))
     return {
         "rms_mm": float(np.sqrt(np.sum(ww * dev * dev))),
         "max_mm": float(np.abs(dev).max()),
-        "offset_mm": mean,
-        "shape_rms_mm": float(np.sqrt(np.sum(ww * (dev - mean) ** 2))),
-        "steps": float((g.max() - g.min()) / layer_height),
+        "best_phase_rms_mm": float(rms_p[best]),
+        "best_phase_mm": float(-shift[best, 0]),
+        "steps": float((g.max() - g.min()) / h),
     }
 
 
@@ -145,7 +160,7 @@ def auto_surface(placed: PlacedMesh, profile: Profile, layer_height: float,
         centre), ``fitted`` (A, B, x0, y0 before flattening, rms_mm), ``scale`` (the factor
         applied to A and B), ``top_deviation`` and ``planar_top_deviation`` (see
         :func:`top_deviation`), ``factor`` (planar's stair-step error over auto's: the ratio of
-        their ``shape_rms_mm``) and ``steps_factor`` (the ratio of their ``steps``).
+        their ``best_phase_rms_mm``) and ``steps_factor`` (the ratio of their ``steps``).
     """
     verts = np.asarray(placed.vertices, dtype=float)
     faces = np.asarray(placed.faces, dtype=np.int64)
@@ -194,7 +209,7 @@ def auto_surface(placed: PlacedMesh, profile: Profile, layer_height: float,
         "head_slope_limit_deg": head.uniform_slope_limit_deg(tolerance),
         "top_deviation": d_auto,
         "planar_top_deviation": d_planar,
-        "factor": d_planar["shape_rms_mm"] / max(d_auto["shape_rms_mm"], 1e-6),
+        "factor": d_planar["best_phase_rms_mm"] / max(d_auto["best_phase_rms_mm"], 1e-6),
         "steps_factor": d_planar["steps"] / max(d_auto["steps"], 1e-6),
     }
     return surface, info

@@ -84,11 +84,11 @@ def test_paraboloid_dome_deviation_factor(tmp_path: Path) -> None:
     assert info["scale"] == 1.0
     auto, planar = info["top_deviation"], info["planar_top_deviation"]
     # planar: a sawtooth of the layer height over the whole top, h / sqrt(12) rms
-    assert planar["shape_rms_mm"] == pytest.approx(0.2 / np.sqrt(12), rel=0.15)
+    assert planar["best_phase_rms_mm"] == pytest.approx(0.2 / np.sqrt(12), rel=0.15)
     assert planar["steps"] > 30
-    assert auto["shape_rms_mm"] < 0.01 and auto["steps"] < 1
+    assert auto["best_phase_rms_mm"] < 0.01 and auto["steps"] < 1
     assert info["factor"] > 10
-    assert info["factor"] == pytest.approx(planar["shape_rms_mm"] / auto["shape_rms_mm"])
+    assert info["factor"] == pytest.approx(planar["best_phase_rms_mm"] / auto["best_phase_rms_mm"])
 
 
 def test_spherical_cap_deviation_factor(tmp_path: Path) -> None:
@@ -128,4 +128,4 @@ def test_flat_top_stays_flat(tmp_path: Path) -> None:
     surf, info = auto_surface(placed, prof, 0.2)  # type: ignore[arg-type]
     assert isinstance(surf, Planar | Quadratic)
     assert abs(info["fitted"]["A"]) < 1e-9 and abs(info["fitted"]["B"]) < 1e-9
-    assert info["top_deviation"]["shape_rms_mm"] < 1e-6
+    assert info["top_deviation"]["best_phase_rms_mm"] < 1e-6

@@ -84,7 +84,8 @@ def _print_auto(info: dict[str, Any]) -> None:
           f"scaled by {info.get('scale', 1):.3f} for the head)")
     auto, planar = info.get("top_deviation"), info.get("planar_top_deviation")
     if auto and planar:
-        print(f"top layer vs true top: stair-step error {auto['shape_rms_mm']:.4f} mm rms over "
-              f"{auto['steps']:.1f} steps (planar: {planar['shape_rms_mm']:.4f} mm over "
-              f"{planar['steps']:.1f} steps; {info.get('factor', 0):.1f}x smaller), uniform "
-              f"offset {auto['offset_mm']:+.3f} mm")
+        print(f"top layer vs true top: stair-step error {auto['best_phase_rms_mm']:.4f} mm rms "
+              f"over {auto['steps']:.1f} steps (planar: {planar['best_phase_rms_mm']:.4f} mm "
+              f"over {planar['steps']:.1f} steps; {info.get('factor', 0):.1f}x smaller); with "
+              f"the layers as sliced {auto['rms_mm']:.4f} mm rms (planar "
+              f"{planar['rms_mm']:.4f})")
