@@ -16,6 +16,7 @@ from camber.host.tui.model import StatusView, fmt_duration, fmt_temp
 from camber.host.tui.screens.confirm import ConfirmScreen
 from camber.host.tui.screens.console import ConsoleScreen
 from camber.host.tui.widgets.canvas import BrailleCanvas, Projector, bounds, draw_paths
+from camber.host.tui.widgets.graph import graph_rows
 from camber.host.tui.widgets.job import JobPanel
 from camber.host.tui.widgets.preview import LayerPreview
 
@@ -142,3 +143,14 @@ async def test_job_panel_and_preview_show_a_status() -> None:
         text = console.export_text()
         assert text.splitlines()[0].startswith("layer 5 of 20")
         assert sum(ch not in " \n│" for ch in text.split("\n", 1)[1]) > 10  # dots drawn
+
+
+def test_temperature_graph_has_a_fixed_scale() -> None:
+    # A steady 210 °C at its target fills the graph nearly to the top, not the bottom row.
+    lines, target_row, top = graph_rows([210.0] * 5, 210.0, cols=5, rows=4)
+    assert top > 210.0 and target_row == 0
+    assert lines[-1] == "█" * 5 and lines[1] == "█" * 5
+    # Room temperature against a 210 target stays near the bottom.
+    lines, target_row, _ = graph_rows([21.0] * 3, 210.0, cols=6, rows=4)
+    assert lines[0] == lines[1] == lines[2] == " " * 6
+    assert lines[3] == "   " + lines[3][3] * 3 and lines[3][3] != " "

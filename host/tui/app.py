@@ -307,7 +307,8 @@ class DashboardApp(App[None]):
 
     @work(exclusive=True, group="preview")
     async def _fetch_preview(self, job_id: Any, layer: int) -> None:
-        """Fetch the current layer, then a few earlier ones for the side view."""
+        """Fetch the current layer, then a few earlier ones for the side view. When the
+        current one fails, the next status answer tries again."""
         assert self.client is not None
         preview = self.query_one("#preview", LayerPreview)
         wanted = [layer, *sorted({round(i * layer / 6) for i in range(6)} - {layer})]
@@ -316,20 +317,25 @@ class DashboardApp(App[None]):
                 continue
             try:
                 answer = await self.client.preview(job_id, k)
-            except DaemonError as err:
+            except (DaemonError, DaemonUnreachable) as err:
                 if k == layer:
-                    preview.set_note(f"no preview: {err.message}")
+                    self._preview_key = None
+                    if isinstance(err, DaemonError):
+                        preview.set_note(f"no preview yet: {err.message}")
+                    return
                 continue
-            except DaemonUnreachable:
-                return
             paths = answer.get("paths")
             if not isinstance(paths, list):
+                if k == layer:
+                    self._preview_key = None
+                    return
                 continue
+            clean = [p for p in paths if isinstance(p, list) and p]
             count = answer.get("layer_count")
             if k == layer:
-                preview.set_layer(k, paths, count if isinstance(count, int) else None)
+                preview.set_layer(k, clean, count if isinstance(count, int) else None)
             else:
-                preview.cached[k] = [p for p in paths if isinstance(p, list) and p]
+                preview.cached[k] = clean
                 preview.refresh()
 
     # --- keys and commands -------------------------------------------------------------------

@@ -6,9 +6,10 @@ from collections import deque
 
 from textual.app import ComposeResult
 from textual.containers import Vertical
-from textual.widgets import Sparkline, Static
+from textual.widgets import Static
 
 from ..model import Heater, fmt_temp
+from .graph import TempGraph
 
 HISTORY = 240  # samples kept per heater (one a second: four minutes)
 
@@ -24,9 +25,9 @@ class TemperaturePanel(Vertical):
 
     def compose(self) -> ComposeResult:
         """A label and a graph per heater."""
-        for name in ("hotend", "bed"):
+        for name, color in (("hotend", "#ff8700"), ("bed", "#5fafff")):
             yield Static(self._label(name), id=f"{name}-label", classes="heater-label")
-            yield Sparkline([], id=f"{name}-graph", classes="heater-graph")
+            yield TempGraph(color, id=f"{name}-graph", classes="heater-graph")
 
     def on_mount(self) -> None:
         """Titled border."""
@@ -41,6 +42,11 @@ class TemperaturePanel(Vertical):
         self.latest = {"hotend": hotend, "bed": bed}
         for name in ("hotend", "bed"):
             self.query_one(f"#{name}-label", Static).update(self._label(name))
+            self._draw(name)
+
+    def _draw(self, name: str) -> None:
+        self.query_one(f"#{name}-graph", TempGraph).set_data(self.history[name],
+                                                             self.latest[name].target)
 
     def sample(self) -> None:
         """Append the latest readings to the graphs (called at a steady rate)."""
@@ -49,10 +55,10 @@ class TemperaturePanel(Vertical):
             if actual is None:
                 continue
             self.history[name].append(actual)
-            self.query_one(f"#{name}-graph", Sparkline).data = list(self.history[name])
+            self._draw(name)
 
     def load_history(self, hotend: list[float], bed: list[float]) -> None:
         """Replace the graphs' history (used by tests and on a fresh start)."""
         for name, values in (("hotend", hotend), ("bed", bed)):
             self.history[name] = deque(values, maxlen=HISTORY)
-            self.query_one(f"#{name}-graph", Sparkline).data = list(values)
+            self._draw(name)

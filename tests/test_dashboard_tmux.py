@@ -1,0 +1,98 @@
+"""The dashboard as a person sees it: in a real terminal (tmux) at 80x24 and at 160x48,
+captured with capture-pane and checked for what must be readable; `q` quits."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.timeout(120)
+
+KEYS_SHOWN = ("Pause", "Resume", "Cancel", "E-stop", "Connect", "Next", "Console", "Quit")
+PANELS = ("Temperatures", "Job", "Layer preview", "Queue", "Events")
+
+
+def tmux(*args: str) -> str:
+    return subprocess.run(["tmux", *args], capture_output=True, text=True, check=True,
+                          timeout=20).stdout
+
+
+def capture(session: str) -> str:
+    return tmux("capture-pane", "-p", "-t", session)
+
+
+def wait_for(session: str, pattern: str, timeout: float) -> str:
+    deadline = time.monotonic() + timeout
+    text = ""
+    while time.monotonic() < deadline:
+        text = capture(session)
+        if re.search(pattern, text):
+            return text
+        time.sleep(0.3)
+    pytest.fail(f"{pattern!r} never showed in the terminal:\n{text}")
+
+
+def test_demo_in_tmux_is_readable_at_80x24_and_160x48(tmp_path: Path) -> None:
+    """`camber demo` at 80x24, and a second `camber dashboard` on the same daemon at 160x48.
+    Commands run under `env -u COLUMNS -u LINES`: pytest exports COLUMNS/LINES, which would
+    override the terminal's real size."""
+    if shutil.which("tmux") is None:
+        pytest.skip("tmux is not installed (apt-get install tmux)")
+    small_s = f"camber-demo-{tmp_path.name}"[:60]
+    big_s = f"camber-dash-{tmp_path.name}"[:60]
+    marker = tmp_path / "exit-code"
+    big_marker = tmp_path / "dash-exit-code"
+    runs = tmp_path / "runs"
+    cmd = (f"cd {tmp_path} && env -u COLUMNS -u LINES {sys.executable} -m camber.host.cli demo "
+           f"--time-scale 0.2 --dir {runs}; echo $? > {marker}; sleep 60")
+    tmux("-f", "/dev/null", "new-session", "-d", "-s", small_s, "-x", "80", "-y", "24", cmd)
+    try:
+        small = wait_for(small_s, r"layer \d+ of \d+  top", 60)
+        (tmp_path / "capture-80x24.txt").write_text(small)
+        lines = small.splitlines()
+        assert len(lines) <= 24 and all(len(line) <= 80 for line in lines)
+        for word in (*PANELS, *KEYS_SHOWN, "connected", "printing", "Hotend", "Bed", "°C",
+                     "camber-demo-dome.stl", "elapsed", "left", "filament"):
+            assert word in small, f"{word!r} missing at 80x24:\n{small}"
+        assert re.search(r"\d+%", small)  # the progress bar's percentage
+        assert re.search(r"[\u2801-\u28ff]", small)  # the braille layer preview is drawn
+
+        # A second dashboard on the same daemon, in a big terminal.
+        port = re.search(r"127\.0\.0\.1:(\d+)", small)
+        assert port, small
+        key = re.search(r"key: (\S+)", next(runs.glob("*/camber.yaml")).read_text())
+        assert key
+        dash = (f"env -u COLUMNS -u LINES {sys.executable} -m camber.host.cli dashboard --url http://127.0.0.1:"
+                f"{port.group(1)} --key {key.group(1)}; echo $? > {big_marker}; sleep 60")
+        tmux("new-session", "-d", "-s", big_s, "-x", "160", "-y", "48", dash)
+        big = wait_for(big_s, r"layer \d+ of \d+  top", 30)
+        (tmp_path / "capture-160x48.txt").write_text(big)
+        assert max(len(line) for line in big.splitlines()) >= 150, big  # it uses the width
+        for word in (*PANELS, *KEYS_SHOWN, "127.0.0.1:", "side (x-z", "printing"):
+            assert word in big, f"{word!r} missing at 160x48:\n{big}"
+        tmux("send-keys", "-t", big_s, "q")
+        _wait_file(big_marker, 20)
+        assert big_marker.read_text().strip() == "0"
+        # Closing that dashboard did not stop the print: the demo's dashboard still shows it.
+        time.sleep(1.0)
+        assert "printing" in capture(small_s)
+
+        tmux("send-keys", "-t", small_s, "q")
+        _wait_file(marker, 40)
+        assert marker.read_text().strip() == "0"
+    finally:
+        for s in (small_s, big_s):
+            subprocess.run(["tmux", "kill-session", "-t", s], capture_output=True, timeout=20)
+
+
+def _wait_file(path: Path, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not path.exists():
+        time.sleep(0.3)
+    assert path.exists(), f"{path.name} never written"
