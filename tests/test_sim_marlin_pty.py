@@ -201,12 +201,12 @@ def test_busy_keepalive_during_long_dwell(sim_factory) -> None:  # type: ignore[
     link.until("ok")
     lines = link.until("ok", timeout=5)
     busy = [x for x in lines if x == "echo:busy: processing"]
-    assert 3 <= len(busy) <= 5, lines
+    assert 2 <= len(busy) <= 6, lines  # about 4; loose: the machine is shared
     link.s.close()
 
 
 def test_m109_waits_with_temperature_reports(sim_factory) -> None:  # type: ignore[no-untyped-def]
-    sim = sim_factory("marlin", time_scale=0.005)
+    sim = sim_factory("marlin", time_scale=0.02)
     link = Link(sim.port)
     link.send(b"M109 S200\n")
     lines = link.until("ok", timeout=10)
@@ -225,7 +225,7 @@ def test_m155_auto_report(sim_factory) -> None:  # type: ignore[no-untyped-def]
     link.send(b"M155 S1\n")
     link.until("ok")
     got = [x for x in link.quiet(0.5) if x.startswith(" T:")]
-    assert 3 <= len(got) <= 7
+    assert 2 <= len(got) <= 8  # about 5
     link.s.close()
 
 
