@@ -305,3 +305,16 @@ def test_sigterm_writes_summary(marlin: tuple[SimProc, Link]) -> None:
     last = sim.log_path.read_text().splitlines()[-1]
     assert last.startswith('{"summary"')
     assert not (sim.log_path.parent / "ttySIM0").exists()  # the symlink is removed
+
+
+def test_m112_without_emergency_parser_waits_behind_a_dwell(sim_factory) -> None:  # type: ignore[no-untyped-def]
+    sim = sim_factory("marlin", time_scale=0.1, args=["--no-emergency-parser"])
+    link = Link(sim.port)
+    link.send(b"M115\n")
+    assert "Cap:EMERGENCY_PARSER:0" in link.until("ok")
+    t0 = time.monotonic()
+    link.send(b"G4 S3\nM112\n")  # 0.3 s of dwell first
+    lines = link.until("Error:Printer halted", timeout=5)
+    assert time.monotonic() - t0 >= 0.25
+    assert lines[0] == "ok"  # the dwell finished before the kill
+    link.s.close()
