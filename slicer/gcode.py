@@ -280,10 +280,10 @@ def _marks(toolpath: Toolpath, move_times: FloatArray, total: float) -> list[tup
         marks.append((i, 0, f";LAYER:{k}\nM73 P{pct} R{left}\n"))
     ext = np.flatnonzero(np.isin(toolpath.kind, EXTRUDING))
     if len(ext):
-        k = toolpath.kind[ext]
+        ek = toolpath.kind[ext]
         lay = layer[ext]
-        first = np.r_[True, (k[1:] != k[:-1]) | (lay[1:] != lay[:-1])]
-        for i, kk in zip(ext[first].tolist(), k[first].tolist(), strict=True):
+        first = np.r_[True, (ek[1:] != ek[:-1]) | (lay[1:] != lay[:-1])]
+        for i, kk in zip(ext[first].tolist(), ek[first].tolist(), strict=True):
             marks.append((i, 1, f";TYPE:{TYPE_NAMES[MoveKind(kk)]}\n"))
     marks.sort()
     return [(i, text) for i, _, text in marks]

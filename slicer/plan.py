@@ -16,7 +16,7 @@ Units: mm.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import shapely
@@ -111,7 +111,7 @@ def render_plan(result: SliceResult, out: str | Path, layer: int | None = None,
     curves_drawn = 0
     for ax, axis, name in ((views[0], 1, "x"), (views[1], 0, "y")):
         u = 0 if axis == 1 else 1
-        ax.add_collection(PolyCollection(tri[:, :, [u, 2]], facecolors="#dddddd",
+        ax.add_collection(PolyCollection(cast(Any, tri[:, :, [u, 2]]), facecolors="#dddddd",
                                          edgecolors="none", antialiased=False, zorder=1))
         section = _section(result, axis)
         for poly in shapely.get_parts(section):
@@ -135,7 +135,7 @@ def render_plan(result: SliceResult, out: str | Path, layer: int | None = None,
         ax.set_title(f"side view: section at {fixed} = {placed.centre_xy[axis]:g}, "
                      f"{len(curves)} layer surfaces", fontsize=9)
     top = views[2]
-    top.add_collection(PolyCollection(tri[:, :, :2], facecolors="#eeeeee", edgecolors="none",
+    top.add_collection(PolyCollection(cast(Any, tri[:, :, :2]), facecolors="#eeeeee", edgecolors="none",
                                       antialiased=False, zorder=1))
     lo, hi = placed.bbox
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 60), np.linspace(lo[1], hi[1], 60))

@@ -95,7 +95,7 @@ def interior_masks(regions: Sequence[BaseGeometry], top_layers: int,
         return down
     if bottom_layers == 0:
         return up
-    return np.asarray(shapely.intersection(up, down), dtype=object)
+    return np.asarray(shapely.intersection(up, down), dtype=np.object_)
 
 
 def solid_masks(regions: Sequence[BaseGeometry], top_layers: int,
@@ -107,8 +107,8 @@ def solid_masks(regions: Sequence[BaseGeometry], top_layers: int,
     """
     r = np.empty(len(regions), dtype=object)
     r[:] = list(regions)
-    return np.asarray(shapely.difference(r, interior_masks(r, top_layers, bottom_layers)),
-                      dtype=object)
+    interior = interior_masks(list(r), top_layers, bottom_layers)
+    return np.asarray(shapely.difference(r, interior), dtype=np.object_)
 
 
 def _scanline_crossings(area: BaseGeometry, pos: FloatArray,
