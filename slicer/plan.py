@@ -135,8 +135,8 @@ def render_plan(result: SliceResult, out: str | Path, layer: int | None = None,
         ax.set_title(f"side view: section at {fixed} = {placed.centre_xy[axis]:g}, "
                      f"{len(curves)} layer surfaces", fontsize=9)
     top = views[2]
-    top.add_collection(PolyCollection(cast(Any, tri[:, :, :2]), facecolors="#eeeeee", edgecolors="none",
-                                      antialiased=False, zorder=1))
+    top.add_collection(PolyCollection(cast(Any, tri[:, :, :2]), facecolors="#eeeeee",
+                                      edgecolors="none", antialiased=False, zorder=1))
     lo, hi = placed.bbox
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 60), np.linspace(lo[1], hi[1], 60))
     gs = result.surface.height(gx, gy)
