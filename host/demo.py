@@ -298,8 +298,8 @@ def run(folder: str | None, keep: bool, headless: bool, exit_when_done: bool,
         app.run()
         return 0 if app.return_code in (None, 0) else int(app.return_code)
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         demo.stop()
         if demo.own_folder and demo.keep:
             print(f"camber demo: kept {demo.folder}", flush=True)

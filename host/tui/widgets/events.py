@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable
 
 from rich.text import Text
+from textual.events import Resize
 from textual.widgets import RichLog
 
 _KIND_STYLE = {"error": "bold red", "warn": "yellow", "job": "cyan", "state": "green",
@@ -40,8 +41,12 @@ class EventLog(RichLog):
         del self._texts[:-500]
         self.write(line)
 
-    def on_resize(self) -> None:
-        """Wrap every line again for the new width (RichLog wraps once, when written)."""
+    def on_resize(self, event: Resize) -> None:
+        """Wrap every line again for a new width (RichLog wraps once, when written). The first
+        sizing is RichLog's own (it writes the lines it deferred)."""
+        if not self._size_known:
+            self._wrapped_at = event.size.width
+            return
         if self._texts and self.size.width != self._wrapped_at:
             self._wrapped_at = self.size.width
             self.clear()
