@@ -313,7 +313,9 @@ def test_m112_without_emergency_parser_waits_behind_a_dwell(sim_factory) -> None
     link.send(b"M115\n")
     assert "Cap:EMERGENCY_PARSER:0" in link.until("ok")
     t0 = time.monotonic()
-    link.send(b"G4 S3\nM112\n")  # 0.3 s of dwell first
+    link.send(b"G4 S3\n")  # 0.3 s of dwell: the main loop stops reading
+    time.sleep(0.05)
+    link.send(b"M112\n")  # waits in the RX ring until the dwell ends
     lines = link.until("Error:Printer halted", timeout=5)
     assert time.monotonic() - t0 >= 0.25
     assert lines[0] == "ok"  # the dwell finished before the kill
