@@ -207,12 +207,13 @@ class ExactTester:
         cj = np.floor((xyz[:, 1] - h.y0) / block).astype(np.int64)
         ii = ci[:, None] + self._coarse_off[None, :, 0]
         jj = cj[:, None] + self._coarse_off[None, :, 1]
-        valid = (ii >= 0) & (jj >= 0) & (ii < h.coarse.shape[0]) & (jj < h.coarse.shape[1])
-        hz = np.where(valid, h.coarse[np.clip(ii, 0, h.coarse.shape[0] - 1),
-                                      np.clip(jj, 0, h.coarse.shape[1] - 1)], -np.inf)
-        # distance from p to the nearest and the farthest point of each block
-        bx0 = h.x0 + ii * block - xyz[:, 0:1]
-        by0 = h.y0 + jj * block - xyz[:, 1:2]
+        hz = h.coarse[ii, jj]  # the grid's margin covers every stencil (see exact_check)
+        # distance from p to the nearest and the farthest point of each block (float32: mm
+        # to well under a micron at bed scale)
+        fx = ((h.x0 + ci * block) - xyz[:, 0]).astype(np.float32)
+        fy = ((h.y0 + cj * block) - xyz[:, 1]).astype(np.float32)
+        bx0 = fx[:, None] + (self._coarse_off[None, :, 0] * block).astype(np.float32)
+        by0 = fy[:, None] + (self._coarse_off[None, :, 1] * block).astype(np.float32)
         nx = np.maximum(np.maximum(bx0, -(bx0 + block)), 0.0)
         ny = np.maximum(np.maximum(by0, -(by0 + block)), 0.0)
         dmin = np.hypot(nx, ny)
@@ -249,10 +250,7 @@ class ExactTester:
             return out, rad
         fi = bounds.bi[rows][pr, pk][:, None] * h.factor + self._sub[None, :, 0]
         fj = bounds.bj[rows][pr, pk][:, None] * h.factor + self._sub[None, :, 1]
-        nx, ny = h.fine.shape
-        ok = (fi >= 0) & (fj >= 0) & (fi < nx) & (fj < ny)
-        fi, fj = np.clip(fi, 0, nx - 1), np.clip(fj, 0, ny - 1)
-        hz = np.where(ok, h.fine[fi, fj], -np.inf)
+        hz = h.fine[fi, fj]
         p = xyz[rows][pr]
         d = np.hypot(h.fx[fi, fj] - p[:, 0:1], h.fy[fi, fj] - p[:, 1:2])
         val = hz - p[:, 2:3] - self._u(d)
@@ -281,7 +279,7 @@ class ExactTester:
 
 def exact_check(head: HeadModel, material: Samples, tests: Samples, flagged: IntArray,
                 tolerance: float, cell: float = 0.25, factor: int = 6,
-                chunk_points: int = 256, chunk_material: int = 1500, refine: int = 16) -> Hits:
+                chunk_points: int = 128, chunk_material: int = 400, refine: int = 16) -> Hits:
     """Test the flagged test samples exactly, in time order.
 
     Args:
@@ -303,9 +301,15 @@ def exact_check(head: HeadModel, material: Samples, tests: Samples, flagged: Int
     if flagged.size == 0 or len(material.xyz) == 0:
         return empty
     mat_xyz, mat_t = material.xyz, material.t
-    lo = np.minimum(mat_xyz[:, :2].min(axis=0), tests.xyz[flagged, :2].min(axis=0))
-    hi = np.maximum(mat_xyz[:, :2].max(axis=0), tests.xyz[flagged, :2].max(axis=0))
-    hmap = Heightmap.covering(lo, hi, 2 * cell * factor, cell, factor)
+    lo, hi = mat_xyz[:, :2].min(axis=0), mat_xyz[:, :2].max(axis=0)
+    # a point farther than the head's radius from all material cannot collide: drop it, so
+    # that every remaining point's stencil lies inside the grid's margin
+    fxy = tests.xyz[flagged, :2]
+    inside = np.all((fxy >= lo - head.radius) & (fxy <= hi + head.radius), axis=1)
+    flagged = flagged[inside]
+    if flagged.size == 0:
+        return empty
+    hmap = Heightmap.covering(lo, hi, 2 * head.radius + 3 * cell * factor, cell, factor)
     tester = ExactTester(head, hmap)
     # material index where each flagged point's time begins (material strictly before it)
     mat_end = np.searchsorted(mat_t, tests.t[flagged], side="left")
