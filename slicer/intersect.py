@@ -200,10 +200,13 @@ def _order_paths(nxt: IntArray) -> tuple[IntArray, IntArray, NDArray[np.bool_]]:
         idx = np.flatnonzero(live)
         dist[idx] += dist[ptr[idx]]
         ptr[idx] = ptr[ptr[idx]]
-    order = np.lexsort((-dist, label))
     counts = np.bincount(label, minlength=n_comp)
     bounds = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return order.astype(np.int64), bounds, closed
+    # place each segment directly: its chain's offset plus its distance from the head
+    position = bounds[label] + counts[label] - 1 - dist
+    order = np.empty(n, dtype=np.int64)
+    order[position] = np.arange(n, dtype=np.int64)
+    return order, bounds, closed
 
 
 def intersect(vertices: FloatArray, faces: IntArray, surface: Surface | None,

@@ -78,7 +78,8 @@ def prism_region(footprint: shapely.Geometry, height: float, surface: Surface,
                  c: float) -> shapely.Geometry:
     """Section of a prism [0, height] over `footprint` by z = S + c."""
     if isinstance(surface, Planar):
-        return footprint if 0 <= c < height else Polygon()
+        # half-open like the slicer: a plane exactly on the top still sees the part below it
+        return footprint if 0 < c <= height else Polygon()
     assert isinstance(surface, Quadratic)
     return footprint.intersection(band(surface, -c, height - c))
 
