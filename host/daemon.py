@@ -395,6 +395,23 @@ class Daemon:
         self._changed(job)
         return job
 
+    async def _guarded(self, name: str, loop_fn: Any) -> None:
+        """Run one of the daemon's loops; a bug in it is logged and the loop restarts
+        instead of stopping the daemon."""
+        while not self._stop.is_set():
+            try:
+                await loop_fn()
+            except asyncio.CancelledError:
+                raise
+            except Exception:
+                log.exception("%s loop failed; restarting it", name)
+                self.events.publish("log", {"level": "error",
+                                            "message": f"internal error in the {name} loop"})
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._stop.wait(), 1.0)
+            else:
+                return
+
     # --- the preparing loop ------------------------------------------------------------------
     async def _prepare_loop(self) -> None:
         while not self._stop.is_set():
@@ -405,24 +422,36 @@ class Daemon:
                     await asyncio.wait_for(self._wake_prepare.wait(), 2.0)
                 continue
             job = self._set(queued[0], "slicing", "preparing")
-            kind = kind_of(job.name) if kind_of(job.name) != "other" else kind_of(job.file)
-            out = self.gcode_dir / f"{job.id}.gcode"
-            log.info("job %d: preparing %s (%s)", job.id, job.name, kind)
-            t0 = time.monotonic()
-            result: Prepared = await self.worker.run(kind, job.file, str(out), job.settings,
-                                                     self.cfg.printer.profile)
-            took = time.monotonic() - t0
-            current = self.store.get(job.id)
-            if current.state != "slicing":  # cancelled meanwhile
-                continue
-            stats = {**result.stats, "prepare_s": round(took, 2)}
-            if result.ok:
-                self._set(job, "ready", f"prepared in {took:.1f} s", gcode=result.gcode,
-                          stats=stats, layer_count=result.layer_count)
-                log.info("job %d: ready (%.1f s)", job.id, took)
-            else:
-                self._set(job, "failed", result.reason, stats=stats)
-                log.warning("job %d: failed: %s", job.id, result.reason)
+            try:
+                await self._prepare(job)
+            except asyncio.CancelledError:
+                raise
+            except Exception as err:  # a daemon bug fails this job, not the queue
+                log.exception("job %d: preparing failed", job.id)
+                with contextlib.suppress(Exception):
+                    self._set(job, "failed", f"internal error while preparing: "
+                                             f"{err.__class__.__name__}: {err}")
+
+    async def _prepare(self, job: Job) -> None:
+        """Slice and check (or check) one job in the worker process; ready or failed."""
+        kind = kind_of(job.name) if kind_of(job.name) != "other" else kind_of(job.file)
+        out = self.gcode_dir / f"{job.id}.gcode"
+        log.info("job %d: preparing %s (%s)", job.id, job.name, kind)
+        t0 = time.monotonic()
+        result: Prepared = await self.worker.run(kind, job.file, str(out), job.settings,
+                                                 self.cfg.printer.profile)
+        took = time.monotonic() - t0
+        current = self.store.get(job.id)
+        if current.state != "slicing":  # cancelled meanwhile
+            return
+        stats = {**result.stats, "prepare_s": round(took, 2)}
+        if result.ok:
+            self._set(job, "ready", f"prepared in {took:.1f} s", gcode=result.gcode,
+                      stats=stats, layer_count=result.layer_count)
+            log.info("job %d: ready (%.1f s)", job.id, took)
+        else:
+            self._set(job, "failed", result.reason, stats=stats)
+            log.warning("job %d: failed: %s", job.id, result.reason)
 
     # --- the printing loop -------------------------------------------------------------------
     def _can_start(self) -> bool:
@@ -442,7 +471,18 @@ class Daemon:
                     await asyncio.wait_for(self._wake_print.wait(), 1.0)
                 continue
             self._confirmed = False
-            await self._print(ready[0])
+            job = ready[0]
+            try:
+                await self._print(job)
+            except asyncio.CancelledError:
+                raise
+            except Exception as err:  # a daemon bug fails this job, not the queue
+                log.exception("job %d: printing failed", job.id)
+                self._printing = None
+                with contextlib.suppress(Exception):
+                    if self.store.get(job.id).state not in FINAL:
+                        self._set(job, "failed", f"internal error while printing: "
+                                                 f"{err.__class__.__name__}: {err}")
 
     async def _print(self, job: Job) -> None:
         assert job.gcode is not None
@@ -631,9 +671,9 @@ class Daemon:
                   flush=True)
             log.info("listening on %s; inbox %s; data %s", self.api_url, self.inbox_dir,
                      self.data)
-            tasks = [asyncio.create_task(t) for t in (
-                self.inbox.run(self._stop), self._prepare_loop(), self._print_loop(),
-                self._connect_loop())]
+            tasks = [asyncio.create_task(self._guarded(name, fn)) for name, fn in (
+                ("inbox", lambda: self.inbox.run(self._stop)), ("prepare", self._prepare_loop),
+                ("print", self._print_loop), ("connect", self._connect_loop))]
             stop_wait = asyncio.create_task(self._stop.wait())
             done, _ = await asyncio.wait({stop_wait, *tasks},
                                          return_when=asyncio.FIRST_COMPLETED)

@@ -142,6 +142,25 @@ def check_gcode(path: Path) -> Prepared:
     return Prepared(True, gcode=str(path), stats=stats, layer_count=layers or None)
 
 
+def jsonable(data: dict[str, Any]) -> dict[str, Any]:
+    """`data` made safe for JSON (numpy scalars become numbers, anything odd a string)."""
+    import json
+
+    def conv(v: Any) -> Any:
+        item = getattr(v, "item", None)  # numpy scalars and 0-d arrays
+        if callable(item):
+            with contextlib.suppress(Exception):
+                return item()
+        tolist = getattr(v, "tolist", None)
+        if callable(tolist):
+            with contextlib.suppress(Exception):
+                return tolist()
+        return str(v)
+
+    out: dict[str, Any] = json.loads(json.dumps(data, default=conv))
+    return out
+
+
 def _violation_text(report: Any) -> str:
     violations = list(getattr(report, "violations", []) or [])
     if not violations:
@@ -194,10 +213,13 @@ def prepare(kind: str, path: str, out: str, settings: dict[str, Any],
     """The worker's entry point: `kind` is "model" or "gcode". Never raises for bad input."""
     try:
         if kind == "gcode":
-            return check_gcode(Path(path))
-        if kind == "model":
-            return slice_and_check(Path(path), Path(out), settings, printer_profile)
-        return Prepared(False, reason=f"cannot print a {kind} file")
+            result = check_gcode(Path(path))
+        elif kind == "model":
+            result = slice_and_check(Path(path), Path(out), settings, printer_profile)
+        else:
+            return Prepared(False, reason=f"cannot print a {kind} file")
+        result.stats = jsonable(result.stats)
+        return result
     except Exception as err:  # a slicer bug must fail this job, not the daemon
         return Prepared(False, reason=f"internal error while preparing: "
                                       f"{err.__class__.__name__}: {err}")

@@ -284,6 +284,13 @@ def test_bad_input_fails_alone_good_job_prints(tmp_path: Path, serve_factory: An
     (d.inbox / "link.stl").symlink_to("/etc/passwd")
     (d.inbox / "still-writing.stl.part").write_bytes(b"partial")
     drop(d.inbox, "good.stl", good)
+    # a file written in place, slowly: not taken while it grows (stable_s is 0.3 s), so it
+    # slices whole once the writer is done
+    with (d.inbox / "slow.stl").open("wb") as f:
+        for i in range(0, len(good), len(good) // 4 + 1):
+            f.write(good[i:i + len(good) // 4 + 1])
+            f.flush()
+            time.sleep(0.15)
     # uploads: traversal names are cleaned (nothing lands outside the data folder), an
     # oversized upload is refused with 413 and leaves nothing behind
     st, body = d.upload("/api/jobs", "../../../escape.gcode", b"G28\nG1 X5 Y5 F3000\n")
@@ -294,6 +301,12 @@ def test_bad_input_fails_alone_good_job_prints(tmp_path: Path, serve_factory: An
     st, body = d.upload("/api/jobs", "../..", b"G28\n")
     assert st == 400 and "unusable file name" in body["error"]
     st, body = d.upload("/api/jobs", "big.stl", b"x" * 400_000)
+    assert st == 413, body
+    # the same without a Content-Length (chunked): cut off while streaming
+    big, ctype = multipart("big2.stl", b"x" * 400_000, {})
+    chunks = iter([big[i:i + 8192] for i in range(0, len(big), 8192)])
+    st, body = d.request("POST", "/api/jobs", data=chunks,  # type: ignore[arg-type]
+                         headers={"Content-Type": ctype})
     assert st == 413, body
     st, body = d.upload("/api/jobs", "x.stl", good, fields={"settings": "{not json"})
     assert st == 400 and "settings" in body["error"]
@@ -308,7 +321,7 @@ def test_bad_input_fails_alone_good_job_prints(tmp_path: Path, serve_factory: An
     def settled(js: list[dict[str, Any]]) -> bool:
         names = {j["name"]: j["state"] for j in js}
         want = {"garbage.stl", "half.stl", "badyaml.stl", "unknown.stl", "evil.stl",
-                "notes.txt", "link.stl", "good.stl", "escape.gcode", "win.gcode",
+                "notes.txt", "link.stl", "good.stl", "slow.stl", "escape.gcode", "win.gcode",
                 "binary.gcode", "tool.exe"}
         return want <= set(names) and all(
             j["state"] in ("done", "failed") for j in js if j["name"] in want)
@@ -316,6 +329,8 @@ def test_bad_input_fails_alone_good_job_prints(tmp_path: Path, serve_factory: An
     jobs = {j["name"]: j for j in d.wait_job(settled, timeout=120)}
     assert not Path("/tmp/pwned").exists()
     assert jobs["good.stl"]["state"] == "done", jobs["good.stl"]
+    assert jobs["slow.stl"]["state"] == "done", jobs["slow.stl"]
+    assert not any(n.startswith("big") for n in jobs)  # refused uploads leave no job
     reasons = {
         "garbage.stl": "garbage.stl",
         "half.stl": "half.stl",
