@@ -318,5 +318,5 @@ def test_m112_without_emergency_parser_waits_behind_a_dwell(sim_factory) -> None
     link.send(b"M112\n")  # waits in the RX ring until the dwell ends
     lines = link.until("Error:Printer halted", timeout=5)
     assert time.monotonic() - t0 >= 0.25
-    assert lines[0] == "ok"  # the dwell finished before the kill
+    assert next(x for x in lines if "busy" not in x) == "ok"  # the dwell ended before the kill
     link.s.close()
