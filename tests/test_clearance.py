@@ -168,7 +168,18 @@ def test_marlin_slope_inside_and_outside(marlin: Profile) -> None:
     assert not rep.ok
     assert worst(rep).what == "heater block"
     assert worst(rep).amount == pytest.approx(12 * math.tan(math.radians(28)) - 6, abs=0.04)
-    assert any(v.what == "nozzle hex" for v in rep.violations)
+
+
+def test_hex_limit_with_a_higher_block() -> None:
+    """With the heater block 8 mm up the nozzle hex (2 mm up at 4 mm out) limits: 27.1 deg."""
+    prof = with_head([(0.5, 0.0), (2.5, 2.0), (4.0, 2.0), (4.0, 8.0), (12.0, 8.0)])
+    assert HeadModel.from_profile(prof).uniform_slope_limit_deg(TOL) == pytest.approx(
+        math.degrees(math.atan(2.05 / 4)))
+    inside, outside = tilt(26.0), tilt(29.0)
+    assert check_toolpath(raster(inside), prof, inside, force_exact=True).ok
+    v = worst(check_toolpath(raster(outside), prof, outside))
+    assert v.what == "nozzle hex"
+    assert v.amount == pytest.approx(4 * math.tan(math.radians(29)) - 2, abs=0.04)
 
 
 def _hand_amount(head: HeadModel, deg: float) -> float:
@@ -299,5 +310,7 @@ def test_report_json(marlin: Profile) -> None:
     assert data["ok"] is False and data["summary"]["violations"] == len(data["violations"])
     rec = data["violations"][0]
     assert set(rec) >= {"layer", "x", "y", "z", "what", "amount", "unit", "move", "count"}
-    assert "collides by" in rep.lines()[0]
+    lines = rep.lines()
+    assert lines[0].startswith("heater block:") and "worst" in lines[0]
+    assert any("collides by" in line for line in lines)
     assert len(rep.violations) < 40  # merged, readable
