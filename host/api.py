@@ -91,7 +91,10 @@ async def _receive_upload(request: web.Request) -> tuple[Path, str, dict[str, st
             content_type="application/json")
     if not request.content_type.startswith("multipart/"):
         raise CamberError("expected a multipart/form-data upload with a 'file' field")
-    reader = await request.multipart()
+    try:
+        reader = await request.multipart()
+    except (ValueError, AssertionError) as err:
+        raise CamberError(f"malformed multipart upload: {err}") from None
     fields: dict[str, str] = {}
     tmp: Path | None = None
     given = ""
@@ -125,6 +128,10 @@ async def _receive_upload(request: web.Request) -> tuple[Path, str, dict[str, st
                 if len(text) > 64 * 1024:
                     raise CamberError(f"form field {name!r} too long")
                 fields[str(name)] = text
+    except (ValueError, AssertionError) as err:  # a body that breaks the multipart format
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        raise CamberError(f"malformed multipart upload: {err}") from None
     except BaseException:
         if tmp is not None:
             tmp.unlink(missing_ok=True)

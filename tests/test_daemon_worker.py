@@ -108,3 +108,34 @@ async def test_worker_slices_checks_and_refuses(tmp_path: Path) -> None:
         assert not other.ok and "not the printer's profile" in other.reason
     finally:
         w.close()
+
+
+async def test_worker_timeout_and_crash_fail_one_job(tmp_path: Path) -> None:
+    """A job that takes too long, or a worker process that dies, fails that job only; the
+    next job gets a fresh worker process."""
+    import asyncio
+    import os
+    import signal
+
+    box = _box(tmp_path / "box.stl")
+    g = tmp_path / "a.gcode"
+    g.write_text("G28\n")
+    w = Worker(timeout_s=0.2)  # less than a spawn start plus numpy imports
+    try:
+        r = await w.run("model", str(box), str(tmp_path / "b.gcode"), {}, "marlin-generic")
+        assert not r.ok and "longer than" in r.reason
+        w.timeout_s = 120
+        assert (await w.run("gcode", str(g), "", {}, "marlin-generic")).ok
+        task = asyncio.create_task(w.run("model", str(box), str(tmp_path / "c.gcode"), {},
+                                         "marlin-generic"))
+        await asyncio.sleep(0.05)
+        pool = w._pool
+        assert pool is not None
+        for proc in list(pool._processes.values()):
+            assert proc.pid is not None
+            os.kill(proc.pid, signal.SIGKILL)
+        r = await task
+        assert not r.ok and "died" in r.reason
+        assert (await w.run("gcode", str(g), "", {}, "marlin-generic")).ok
+    finally:
+        w.close()
