@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from aiohttp import BodyPartReader, WSMsgType, web
+from aiohttp.http_exceptions import HttpProcessingError
 
 from .errors import CamberError
 from .inbox import GCODE_SUFFIXES, MODEL_SUFFIXES, unique_path
@@ -93,8 +94,8 @@ async def _receive_upload(request: web.Request) -> tuple[Path, str, dict[str, st
         raise CamberError("expected a multipart/form-data upload with a 'file' field")
     try:
         reader = await request.multipart()
-    except (ValueError, AssertionError) as err:
-        raise CamberError(f"malformed multipart upload: {err}") from None
+    except (ValueError, AssertionError, HttpProcessingError) as err:
+        raise CamberError("malformed multipart upload: " + " ".join(str(err).split())) from None
     fields: dict[str, str] = {}
     tmp: Path | None = None
     given = ""
@@ -128,10 +129,10 @@ async def _receive_upload(request: web.Request) -> tuple[Path, str, dict[str, st
                 if len(text) > 64 * 1024:
                     raise CamberError(f"form field {name!r} too long")
                 fields[str(name)] = text
-    except (ValueError, AssertionError) as err:  # a body that breaks the multipart format
+    except (ValueError, AssertionError, HttpProcessingError) as err:  # a broken multipart body
         if tmp is not None:
             tmp.unlink(missing_ok=True)
-        raise CamberError(f"malformed multipart upload: {err}") from None
+        raise CamberError("malformed multipart upload: " + " ".join(str(err).split())) from None
     except BaseException:
         if tmp is not None:
             tmp.unlink(missing_ok=True)

@@ -86,6 +86,16 @@ def test_octoprint_upload_queues_a_job(daemon: Serve, tmp_path: Path) -> None:
 
 def test_jobs_status_move_cancel_preview(daemon: Serve, tmp_path: Path) -> None:
     stl = box_stl(tmp_path / "p.stl").read_bytes()
+    st, body = daemon.request("POST", "/api/jobs", {"file": "x.stl"})
+    assert st == 400 and "multipart" in body["error"]
+    st, body = daemon.request("POST", "/api/jobs", data=b"--zz\r\ngarbage",
+                              headers={"Content-Type": "multipart/form-data; boundary=zz"})
+    assert st == 400, body
+    st, body = daemon.upload("/api/jobs", "x.stl", b"", fields={"note": "no file part"})
+    assert st == 201  # an empty model is a job that fails when sliced, with its reason
+    empty_id = body["id"]
+    daemon.wait_job(lambda js: any(j["id"] == empty_id and j["state"] == "failed" for j in js))
+    assert daemon.request("POST", f"/api/jobs/{empty_id}/cancel")[0] == 409
     ids = []
     for name in ("a.stl", "b.stl", "c.gcode"):
         content = stl if name.endswith(".stl") else b"G28\n;LAYER:0\nG1 X5 Y5 E1 F600\n"
@@ -93,7 +103,7 @@ def test_jobs_status_move_cancel_preview(daemon: Serve, tmp_path: Path) -> None:
                                  fields={"settings": json.dumps({"perimeters": 1})})
         assert st == 201, body
         ids.append(body["id"])
-    daemon.wait_job(lambda js: all(j["state"] == "ready" for j in js))
+    daemon.wait_job(lambda js: all(j["state"] == "ready" for j in js if j["id"] in ids))
     st, status = daemon.request("GET", "/api/status")
     assert st == 200 and set(status) == {"printer", "job", "queue", "daemon"}
     assert status["printer"]["connected"] and status["job"] is None
