@@ -30,7 +30,7 @@ from .errors import SlicerInputError
 from .intersect import Rings, intersect
 from .mesh import PlacedMesh
 from .regions import build_regions
-from .subdivide import max_edge_for, refine
+from .subdivide import TooManyFacets, max_edge_for, refine
 from .surfaces import Planar, Surface
 
 #: Facets are refined until the surface departs from their plane by at most this (mm).
@@ -75,8 +75,15 @@ def prepare(placed: PlacedMesh, surface: Surface, flat_tol: float = FLAT_TOL) ->
 
     A surface with zero curvature (planar) needs no refinement.
     """
-    v, f = refine(placed.vertices, placed.faces,
-                  max_edge_for(float(surface.max_second_derivative), flat_tol))
+    curvature = float(surface.max_second_derivative)
+    if not (math.isfinite(curvature) and curvature >= 0):
+        raise SlicerInputError(f"surface '{surface.spec()}' has no finite curvature bound")
+    try:
+        v, f = refine(placed.vertices, placed.faces, max_edge_for(curvature, flat_tol))
+    except TooManyFacets:
+        raise SlicerInputError(
+            f"surface '{surface.spec()}' is too strongly curved for this part (its facets "
+            "would need refining into more than 12 million)", placed.path or None) from None
     sheared = v[:, 2] - np.asarray(surface.height(v[:, 0], v[:, 1]), dtype=np.float64)
     return Prepared(v, f, sheared, None if isinstance(surface, Planar) else surface)
 

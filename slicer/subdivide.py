@@ -59,8 +59,13 @@ def unique_edges(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[n
     return edges, inverse.reshape(-1, 3).astype(np.int64)
 
 
+class TooManyFacets(ValueError):
+    """Refinement would exceed its facet budget (the surface is too curved for the part)."""
+
+
 def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy: float,
-           max_rounds: int = 24) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+           max_rounds: int = 24,
+           max_faces: int = 12_000_000) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Bisect every edge longer than `max_edge_xy` in XY (mm) until none is left.
 
     A facet whose three edges are short enough is final: it is never touched again (a facet
@@ -72,6 +77,7 @@ def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy:
         faces: (F, 3) int64, counter-clockwise seen from outside.
         max_edge_xy: longest allowed XY edge length, mm (math.inf: nothing to do).
         max_rounds: safety bound on bisection rounds.
+        max_faces: facet budget; TooManyFacets is raised before it is exceeded.
 
     Returns:
         (V', 3) vertices (the originals first, then the midpoints) and (F', 3) faces with the
@@ -79,6 +85,11 @@ def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy:
     """
     if not math.isfinite(max_edge_xy) or len(faces) == 0:
         return vertices, faces
+    # a facet with longest XY edge L ends as at least about (L / max_edge)^2 pieces
+    corner = vertices[faces][:, :, :2]
+    longest = np.hypot(*np.moveaxis(np.roll(corner, -1, axis=1) - corner, -1, 0)).max(axis=1)
+    if float(np.square(longest / max_edge_xy).sum()) > max_faces:
+        raise TooManyFacets(f"refinement needs more than {max_faces:,} facets")
     chunks_v = [vertices]
     n_verts = len(vertices)
     verts = vertices
@@ -115,5 +126,7 @@ def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy:
             if len(sel):
                 pieces.extend(sel[:, list(t)] for t in templates)
         tris = np.concatenate(pieces)
+        if len(tris) + sum(len(f) for f in final) > max_faces:
+            raise TooManyFacets(f"refinement needs more than {max_faces:,} facets")
     final.append(tris)
     return verts, np.concatenate(final)

@@ -481,3 +481,11 @@ def test_part_z_range_over_xy_points() -> None:
     assert b[0, 0] == pytest.approx(5.0) and t[0, 0] == pytest.approx(7.0)  # under the cap
     assert b[1, 1] == pytest.approx(0.0) and t[1, 1] == pytest.approx(7.0)  # through the stem
     assert np.isnan(b[1, 2]) and np.isnan(t[1, 2])  # the hole
+
+
+def test_absurd_curvature_is_refused_not_exploded() -> None:
+    placed = placed_of(trimesh.creation.box((200, 200, 10)))
+    with pytest.raises(SlicerInputError, match="too strongly curved"):
+        slice_layers(placed, Quadratic(-50.0, -50.0, CX, CY), H)
+    with pytest.raises(SlicerInputError, match="curvature"):
+        slice_layers(placed, Wavy(float("inf"), 1.0), H)
