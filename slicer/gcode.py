@@ -44,29 +44,29 @@ def fixed_point_chars(values: NDArray[np.int64], decimals: int) -> NDArray[np.ui
     a = np.abs(v)
     top = int(a.max()) if len(a) else 0
     n_dig = max(len(str(top)), decimals + 1)
-    pw = 10 ** np.arange(n_dig - 1, -1, -1, dtype=np.int64)
-    dig = (a[:, None] // pw[None, :]) % 10
-    chars = (dig + 48).astype(np.uint8)
+    q = a.astype(np.int32) if top < 2**31 - 1 else a.copy()
+    digits = np.empty((len(v), n_dig), dtype=np.uint8)
+    for j in range(n_dig - 1, -1, -1):
+        q, d = np.divmod(q, 10)
+        digits[:, j] = d
+    nonzero = digits != 0
     n_int = n_dig - decimals
-    keep = np.empty(dig.shape, dtype=bool)
-    keep[:, :n_int] = a[:, None] >= pw[None, :n_int]
+    keep = np.empty(digits.shape, dtype=bool)
+    # integer part: from the first non-zero digit on, and always the units digit
+    np.logical_or.accumulate(nonzero[:, :n_int], axis=1, out=keep[:, :n_int])
     keep[:, n_int - 1] = True
     if decimals:
-        keep[:, n_int:] = (a[:, None] % (10 * pw[None, n_int:])) != 0
+        # fraction: up to the last non-zero digit
+        frac = np.logical_or.accumulate(nonzero[:, :n_int - 1:-1], axis=1)[:, ::-1]
+        keep[:, n_int:] = frac
+    chars = digits + np.uint8(48)
     chars[~keep] = 0
     out = np.zeros((len(v), n_dig + 2), dtype=np.uint8)
-    out[:, 0] = np.where(v < 0, ord("-"), 0)
+    out[:, 0] = np.where(v < 0, np.uint8(45), np.uint8(0))
     out[:, 1 : 1 + n_int] = chars[:, :n_int]
     if decimals:
-        out[:, 1 + n_int] = np.where(a % (10**decimals) != 0, ord("."), 0)
+        out[:, 1 + n_int] = np.where(keep[:, n_int], np.uint8(46), np.uint8(0))
         out[:, 2 + n_int :] = chars[:, n_int:]
-    return out
-
-
-def _label(text: str, rows: int, present: NDArray[np.bool_]) -> NDArray[np.uint8]:
-    lab = np.frombuffer(text.encode(), dtype=np.uint8)
-    out = np.zeros((rows, len(lab)), dtype=np.uint8)
-    out[present] = lab
     return out
 
 
@@ -97,32 +97,31 @@ def format_moves(toolpath: Toolpath) -> tuple[bytes, NDArray[np.int64]]:
     has_f[idx] = has_f_w
     chunks: list[bytes] = []
     lengths = np.zeros(n, dtype=np.int64)
+    # (label, decimals, value of each move, where it is written)
+    fields: list[tuple[bytes, int, NDArray[np.int64], NDArray[np.bool_]]] = [
+        (f" {name}".encode(), 3, pos[1:, axis], change[:, axis] & writes)
+        for axis, name in enumerate("XYZ")]
+    fields.append((b" E", 5, e_int, has_e))
+    fields.append((b" F", 0, f_int, has_f))
     for lo in range(0, n, _CHUNK):
         hi = min(lo + _CHUNK, n)
         sl = slice(lo, hi)
         rows = hi - lo
         w = writes[sl]
-        cmd = np.zeros((rows, 2), dtype=np.uint8)
-        cmd[w, 0] = ord("G")
-        cmd[w, 1] = np.where(travel[sl][w], ord("0"), ord("1"))
-        parts = [cmd]
-        for axis, name in enumerate("XYZ"):
-            present = change[sl, axis] & w
-            num = fixed_point_chars(pos[lo + 1 : hi + 1, axis], 3)
-            num[~present] = 0
-            parts += [_label(f" {name}", rows, present), num]
-        pe = has_e[sl]
-        num = fixed_point_chars(e_int[sl], 5)
-        num[~pe] = 0
-        parts += [_label(" E", rows, pe), num]
-        pf = has_f[sl]
-        num = fixed_point_chars(f_int[sl], 0)
-        num[~pf] = 0
-        parts += [_label(" F", rows, pf), num]
-        nl = np.zeros((rows, 1), dtype=np.uint8)
-        nl[w, 0] = ord("\n")
-        parts.append(nl)
-        mat = np.concatenate(parts, axis=1)
+        blocks: list[tuple[int, NDArray[np.bool_], bytes, NDArray[np.uint8]]] = []
+        width = 3  # "G0"/"G1" and the newline
+        for label, decimals, values, mask in fields:
+            present = mask[sl]
+            num = fixed_point_chars(values[sl][present], decimals)
+            blocks.append((width, present, label, num))
+            width += len(label) + num.shape[1]
+        mat = np.zeros((rows, width), dtype=np.uint8)
+        mat[w, 0] = ord("G")
+        mat[w, 1] = np.where(travel[sl][w], ord("0"), ord("1"))
+        for col, present, label, num in blocks:
+            mat[present, col : col + len(label)] = np.frombuffer(label, dtype=np.uint8)
+            mat[present, col + len(label) : col + len(label) + num.shape[1]] = num
+        mat[w, width - 1] = ord("\n")
         nz = mat != 0
         lengths[sl] = nz.sum(axis=1)
         chunks.append(mat[nz].tobytes())
