@@ -84,6 +84,9 @@ class JobsConfig(_Strict):
     # signal pauses), or cancel it (heaters off, head lifted).
     on_shutdown: Literal["pause", "finish", "cancel"] = "pause"
     slice_timeout_s: float = Field(900.0, gt=0)
+    # Sliced G-code and uploads of jobs that ended longer ago are deleted (0 = keep for ever);
+    # the jobs stay in the database. Files in the inbox's done/ and failed/ are never touched.
+    keep_files_days: float = Field(30.0, ge=0)
 
 
 class DaemonConfig(_Strict):

@@ -597,6 +597,36 @@ class Daemon:
                         arrival.name)
             self._on_arrival(arrival)
 
+    def cleanup_files(self, now: float | None = None) -> int:
+        """Delete the G-code and uploads of jobs that ended more than `keep_files_days` ago
+        (their records stay). Returns how many files went."""
+        days = self.cfg.jobs.keep_files_days
+        if days <= 0:
+            return 0
+        cutoff = (time.time() if now is None else now) - days * 86400
+        gone = 0
+        for job in self.store.all_jobs(FINAL):
+            if job.finished is None or job.finished > cutoff:
+                continue
+            for attr, folder in (("gcode", self.gcode_dir), ("file", self.uploads)):
+                value = getattr(job, attr)
+                if not value or Path(value).parent != folder:
+                    continue
+                with contextlib.suppress(FileNotFoundError):
+                    Path(value).unlink()
+                    gone += 1
+                if attr == "gcode":
+                    self.store.update(job.id, gcode=None)
+        if gone:
+            log.info("removed %d files of jobs that ended over %g days ago", gone, days)
+        return gone
+
+    async def _cleanup_loop(self) -> None:
+        while not self._stop.is_set():
+            self.cleanup_files()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._stop.wait(), 6 * 3600)
+
     def _on_signal(self, signum: int) -> None:
         self._signals += 1
         name = signal.Signals(signum).name
@@ -673,7 +703,8 @@ class Daemon:
                      self.data)
             tasks = [asyncio.create_task(self._guarded(name, fn)) for name, fn in (
                 ("inbox", lambda: self.inbox.run(self._stop)), ("prepare", self._prepare_loop),
-                ("print", self._print_loop), ("connect", self._connect_loop))]
+                ("print", self._print_loop), ("connect", self._connect_loop),
+                ("cleanup", self._cleanup_loop))]
             stop_wait = asyncio.create_task(self._stop.wait())
             done, _ = await asyncio.wait({stop_wait, *tasks},
                                          return_when=asyncio.FIRST_COMPLETED)
