@@ -59,6 +59,7 @@ _ACCEPTED = {
 # GCODE_CASE_INSENSITIVE (on by default in Marlin 2.1): `g1 x10` is `G1 X10`.
 _WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))", re.IGNORECASE)
 _CODE = re.compile(r"\s*([GMT])\s*(\d+)", re.IGNORECASE)
+_EOL_SPLIT = re.compile(rb"[\r\n]")
 
 Wait = Generator[float, None, None]  # a command handler yields the real time it wants to wake at
 
@@ -247,6 +248,12 @@ class MarlinCore:
         """process_stream_char for a run of non-EOL characters."""
         line = self._line
         limit = self.cfg.max_cmd_size - 1
+        if self._eol_state:
+            return
+        if (not self._esc and len(line) + len(chunk) < limit and b";" not in chunk
+                and b"\\" not in chunk and b"\x08" not in chunk):
+            line += chunk  # the common case: plain characters
+            return
         for c in chunk:
             if self._eol_state:
                 return
@@ -286,22 +293,23 @@ class MarlinCore:
         """EMERGENCY_PARSER: M112, M108 and M410 act as their bytes arrive."""
         if not self.cfg.emergency_parser:
             return
-        for c in chunk:
-            if c in (10, 13):
-                text = self._ep_line.decode("latin-1").lstrip(" ")
-                self._ep_line.clear()
-                m = re.match(r"N\d+\s*", text)
-                if m:
-                    text = text[m.end():]
-                if text.startswith("M112"):
-                    self._kill(now)
-                    return
-                if text.startswith("M108"):
-                    self._wait_heating = False
-                elif text.startswith("M410"):
-                    self.planner.clear(now)
-            elif len(self._ep_line) < 16:
-                self._ep_line.append(c)
+        parts = _EOL_SPLIT.split(bytes(self._ep_line) + chunk)
+        tail = parts.pop()  # the line still arriving
+        self._ep_line = bytearray(tail[:16])
+        for part in parts:
+            if b"M1" not in part and b"M4" not in part:
+                continue
+            text = part.decode("latin-1").lstrip(" ")
+            m = re.match(r"N\d+\s*", text)
+            if m:
+                text = text[m.end():]
+            if text.startswith("M112"):
+                self._kill(now)
+                return
+            if text.startswith("M108"):
+                self._wait_heating = False
+            elif text.startswith("M410"):
+                self.planner.clear(now)
 
     # ------------------------------------------------------- line processing
     def _line_done(self, now: float) -> int:
