@@ -25,6 +25,8 @@ KindArray = NDArray[np.int8]
 
 #: Regions are simplified to within this before offsetting (mm): far below a line width.
 SIMPLIFY_TOL = 0.005
+#: Outlines are simplified to within this (mm) to decide where skins go.
+MASK_SIMPLIFY_TOL = 0.05
 
 
 @dataclass(frozen=True)
@@ -284,7 +286,11 @@ def plan_layers(regions: Sequence[BaseGeometry], settings: PathSettings) -> list
              for i in range(settings.perimeters)]
     inner = shapely.buffer(r, -settings.perimeters * w, join_style="mitre", mitre_limit=2.0) \
         if settings.perimeters > 0 else r
-    interior = interior_masks(r, settings.top_layers, settings.bottom_layers)
+    # The skin boundary need not be exact: work out where skins go on coarser outlines.
+    coarse = shapely.simplify(r, MASK_SIMPLIFY_TOL, preserve_topology=False)
+    bad = ~shapely.is_valid(coarse)
+    coarse[bad] = r[bad]
+    interior = interior_masks(list(coarse), settings.top_layers, settings.bottom_layers)
     skin_area = shapely.difference(inner, interior)
     fill_area = shapely.intersection(inner, interior)
     density = min(max(settings.infill, 0.0), 1.0)
