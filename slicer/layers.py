@@ -31,7 +31,7 @@ from .intersect import Rings, intersect
 from .mesh import PlacedMesh
 from .regions import build_regions
 from .subdivide import TooManyFacets, max_edge_for, refine
-from .surfaces import Planar, Surface
+from .surfaces import Planar, Quadratic, Surface
 
 #: Facets are refined until the surface departs from their plane by at most this (mm).
 FLAT_TOL = 1e-3
@@ -79,7 +79,12 @@ def prepare(placed: PlacedMesh, surface: Surface, flat_tol: float = FLAT_TOL) ->
     if not (math.isfinite(curvature) and curvature >= 0):
         raise SlicerInputError(f"surface '{surface.spec()}' has no finite curvature bound")
     try:
-        v, f = refine(placed.vertices, placed.faces, max_edge_for(curvature, flat_tol))
+        metric = None
+        if isinstance(surface, Quadratic) and curvature > 0:
+            # the Hessian diag(2A, 2B) over its bound: no splits where S is straight
+            metric = np.diag([2.0 * surface.A, 2.0 * surface.B]) / curvature
+        v, f = refine(placed.vertices, placed.faces, max_edge_for(curvature, flat_tol),
+                      metric=metric)
     except TooManyFacets:
         raise SlicerInputError(
             f"surface '{surface.spec()}' is too strongly curved for this part (its facets "

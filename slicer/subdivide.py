@@ -63,10 +63,25 @@ class TooManyFacets(ValueError):
     """Refinement would exceed its facet budget (the surface is too curved for the part)."""
 
 
+def _measure(d: NDArray[np.float64], metric: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """Squared XY length of edge vectors d (..., 2) in `metric` (2, 2): |d^T M d|; plain
+    squared length when metric is None."""
+    if metric is None:
+        return np.asarray(d[..., 0] ** 2 + d[..., 1] ** 2)
+    return np.abs(metric[0, 0] * d[..., 0] ** 2 + 2 * metric[0, 1] * d[..., 0] * d[..., 1]
+                  + metric[1, 1] * d[..., 1] ** 2)
+
+
 def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy: float,
-           max_rounds: int = 24,
-           max_faces: int = 12_000_000) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+           max_rounds: int = 24, max_faces: int = 12_000_000,
+           metric: NDArray[np.float64] | None = None,
+           ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Bisect every edge longer than `max_edge_xy` in XY (mm) until none is left.
+
+    With a `metric` M (2, 2) the length of an edge d is sqrt(|d^T M d|) instead: for a surface
+    of Hessian H and bound K, M = H / K splits only where the surface bends along the edge
+    (a cylindrical surface needs no splits along its axis), with the same error bound, since
+    the interpolation error on a facet is (1/2) sum lambda_i lambda_j d_ij^T H d_ij.
 
     A facet whose three edges are short enough is final: it is never touched again (a facet
     only splits an edge that is too long, and both facets of that edge see it so). Each round
@@ -85,10 +100,11 @@ def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy:
     """
     if not math.isfinite(max_edge_xy) or len(faces) == 0:
         return vertices, faces
+    limit = max_edge_xy * max_edge_xy
     # a facet with longest XY edge L ends as at least about (L / max_edge)^2 pieces
     corner = vertices[faces][:, :, :2]
-    longest = np.hypot(*np.moveaxis(np.roll(corner, -1, axis=1) - corner, -1, 0)).max(axis=1)
-    if float(np.square(longest / max_edge_xy).sum()) > max_faces:
+    longest2 = _measure(np.roll(corner, -1, axis=1) - corner, metric).max(axis=1)
+    if float((longest2 / limit).sum()) > max_faces:
         raise TooManyFacets(f"refinement needs more than {max_faces:,} facets")
     chunks_v = [vertices]
     n_verts = len(vertices)
@@ -98,7 +114,7 @@ def refine(vertices: NDArray[np.float64], faces: NDArray[np.int64], max_edge_xy:
     for _ in range(max_rounds):
         corner = verts[tris][:, :, :2]  # (F, 3, 2)
         d = np.roll(corner, -1, axis=1) - corner  # edge i: corner i -> i+1
-        long = np.hypot(d[..., 0], d[..., 1]) > max_edge_xy
+        long = _measure(d, metric) > limit
         active = long.any(axis=1)
         final.append(tris[~active])
         tris, long = tris[active], long[active]

@@ -22,6 +22,7 @@ from shapely.geometry import MultiPolygon, Point, Polygon, box
 from camber.host.profiles import load as load_profile
 from camber.slicer.errors import SlicerInputError
 from camber.slicer.layers import (
+    FLAT_TOL,
     Layer,
     layer_offsets,
     prepare,
@@ -489,3 +490,32 @@ def test_absurd_curvature_is_refused_not_exploded() -> None:
         slice_layers(placed, Quadratic(-50.0, -50.0, CX, CY), H)
     with pytest.raises(SlicerInputError, match="curvature"):
         slice_layers(placed, Wavy(float("inf"), 1.0), H)
+
+
+@pytest.mark.parametrize("surface", [Quadratic(-0.02, 0.0, CX, CY), Quadratic(0.03, -0.01, CX, CY),
+                                     Quadratic(-0.01, -0.01, CX + 7, CY), Wavy(1.5, 5.0)],
+                         ids=lambda s: s.spec())
+def test_refined_facets_are_flat_within_tolerance(surface: Surface) -> None:
+    """Over every refined facet the surface departs from the plane through its corners by at
+    most FLAT_TOL (sampled at random barycentric points), and the mesh stays closed."""
+    m = trimesh.creation.cylinder(radius=15, height=10, sections=24)
+    placed = placed_of(m)
+    prepared = prepare(placed, surface)
+    v, f = prepared.vertices, prepared.faces
+    assert len(f) > len(placed.faces)
+    refined = trimesh.Trimesh(v, f, process=False)
+    assert refined.is_watertight and refined.is_winding_consistent  # conforming: no T-junctions
+    assert refined.volume == pytest.approx(m.volume, rel=1e-9)
+    rng = np.random.default_rng(0)
+    lam = rng.dirichlet((1, 1, 1), size=(len(f), 4))  # (F, 4, 3)
+    corners = v[f]  # (F, 3, 3)
+    pts = np.einsum("fsk,fkd->fsd", lam, corners)
+    s_corners = surface.height(corners[..., 0], corners[..., 1])  # (F, 3)
+    chord = np.einsum("fsk,fk->fs", lam, s_corners)
+    err = np.abs(surface.height(pts[..., 0], pts[..., 1]) - chord)
+    assert err.max() <= FLAT_TOL
+    if isinstance(surface, Quadratic) and surface.B == 0:
+        # a cylindrical surface bends only across its axis: no facet was split along y alone
+        d = np.roll(corners, -1, axis=1) - corners
+        along_y = np.abs(d[..., 0]) < 1e-9
+        assert np.abs(d[..., 1][along_y]).max() > 1.0
