@@ -127,3 +127,46 @@ def test_broken_models_slice_sanely_or_exit_2(shared_models: Path, tmp_path: Pat
     assert data["layers"] > 10
     assert 0.9 < data["filament_mm3"] / data["part_volume_mm3"] < 1.1
     assert out.read_text().count(";LAYER:") == data["layers"]
+
+
+def _run_with_tty_stderr(*args: str) -> tuple[int, str, str]:
+    """Run camber with stderr on a pseudo-terminal (stdout a pipe): (code, stdout, stderr)."""
+    import os
+    import subprocess
+    import sys
+
+    master, slave = os.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "camber.host.cli", *args],
+                            stdout=subprocess.PIPE, stderr=slave, stdin=subprocess.DEVNULL,
+                            env={**os.environ, "COLUMNS": "100", "TERM": "xterm"})
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:  # EIO: the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    out = proc.stdout.read().decode() if proc.stdout else ""
+    code = proc.wait(timeout=120)
+    return code, out, b"".join(chunks).decode(errors="replace")
+
+
+def test_progress_bar_on_a_terminal_only_after_the_mesh_loads(models: dict[str, Path],
+                                                              tmp_path: Path) -> None:
+    sphere = export(trimesh.creation.icosphere(subdivisions=4, radius=15.0), tmp_path, "sphere")
+    code, out, err = _run_with_tty_stderr("slice", str(sphere), "-o", str(tmp_path / "s.gcode"))
+    assert code == 0, err
+    assert "wrote" in out
+    assert "toolpaths" in err or "layers" in err or "lifting" in err  # the bar was drawn
+    code, out, err = _run_with_tty_stderr("slice", str(models["garbage"]), "-o",
+                                          str(tmp_path / "g.gcode"))
+    assert code == 2
+    lines = [x for x in err.replace("\r", "\n").splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "\x1b" not in err
+    # and without a terminal there is no bar at all
+    r = run_camber("slice", str(sphere), "-o", str(tmp_path / "s2.gcode"))
+    assert r.returncode == 0 and r.stderr == ""
