@@ -154,3 +154,12 @@ def test_temperature_graph_has_a_fixed_scale() -> None:
     lines, target_row, _ = graph_rows([21.0] * 3, 210.0, cols=6, rows=4)
     assert lines[0] == lines[1] == lines[2] == " " * 6
     assert lines[3] == "   " + lines[3][3] * 3 and lines[3][3] != " "
+
+
+def test_preview_thins_dense_layers() -> None:
+    preview = LayerPreview()
+    dense: list[Any] = [[[i * 0.001, 0.0, 1.0] for i in range(20000)], [[0, 0, 1], [1, 1, 1]]]
+    preview.add_layer(3, dense)
+    kept = preview.cached[3]
+    assert sum(len(p) for p in kept) <= 6100
+    assert kept[0][-1] == dense[0][-1] and kept[1] == dense[1]  # ends kept, short paths whole

@@ -335,8 +335,7 @@ class DashboardApp(App[None]):
             if k == layer:
                 preview.set_layer(k, clean, count if isinstance(count, int) else None)
             else:
-                preview.cached[k] = clean
-                preview.refresh()
+                preview.add_layer(k, clean)
 
     # --- keys and commands -------------------------------------------------------------------
     @work(group="actions")

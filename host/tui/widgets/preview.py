@@ -16,6 +16,8 @@ from .canvas import BrailleCanvas, Projector, bounds, draw_paths
 
 Paths = list[list[Sequence[float]]]
 
+MAX_POINTS = 6000  # per layer kept for drawing; a terminal shows far fewer dots than that
+
 CURRENT_STYLE = "bold #ffb000"
 EARLIER_STYLE = "#5f87af"
 
@@ -45,9 +47,19 @@ class LayerPreview(Widget):
             self.note = "no job" if job_id is None else "waiting for a layer…"
             self.refresh()
 
+    def add_layer(self, layer: int, paths: Paths) -> None:
+        """Keep the polylines of `layer` (thinned to MAX_POINTS) without making it current."""
+        paths = [p for p in paths if len(p) > 0]
+        total = sum(len(p) for p in paths)
+        if total > MAX_POINTS:
+            step = total // MAX_POINTS + 1
+            paths = [[*p[:-1:step], p[-1]] for p in paths]
+        self.cached[layer] = paths
+        self.refresh()
+
     def set_layer(self, layer: int, paths: Paths, layer_count: int | None = None) -> None:
         """Add the polylines of `layer` and make it the current one."""
-        self.cached[layer] = [p for p in paths if len(p) > 0]
+        self.add_layer(layer, paths)
         self.current_layer = layer
         if layer_count is not None:
             self.layer_count = layer_count
