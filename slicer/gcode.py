@@ -248,6 +248,11 @@ def render(toolpath: Toolpath, profile: Profile, *, header: Sequence[str],
         out.append(b";PRIME\n" + prime_t.rstrip("\n").encode() + b"\n")
     out.append(f";LAYER_COUNT:{n_layers}\n".encode())
 
+    if len(toolpath.points):
+        x, y, z = (float(c) for c in toolpath.points[0])
+        travel_f = round(profile.speeds.travel * 60.0)
+        out.append(f"G0 X{x:.3f} Y{y:.3f} Z{z:.3f} F{travel_f} ; to the start, above the first "
+                   "point\n".encode())
     text, starts = format_moves(toolpath)
     marks = _marks(toolpath, move_times, total)
     cursor = 0

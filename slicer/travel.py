@@ -81,7 +81,7 @@ def plan_travels(lifted: LiftedPath, e: FloatArray, surface: Surface, *, z_hop: 
     e_out = np.zeros(total + 1)
     vertical = np.zeros(total + 1, dtype=bool)
     # Move 0: the approach from above the first point.
-    out_pts[0] = pts[0] + np.array([0.0, 0.0, 0.0])
+    out_pts[0] = pts[0]
     out_pts[0, 2] = min(pts[0, 2] + max(z_hop, 1.0), z_max)
     kind[0] = MoveKind.TRAVEL
     layer[0] = lifted.layer[0]

@@ -12,7 +12,7 @@ Reference on this machine (DESIGN.md): CuraEngine 4.13 slices the same sphere pl
 from __future__ import annotations
 
 import argparse
-import resource
+import os
 import statistics
 import subprocess
 import sys
@@ -47,17 +47,19 @@ def stages(model: Path, surface: str) -> dict[str, float]:
 
 def command(model: Path, surface: str, out: Path) -> tuple[float, float, int]:
     """Wall time (s) and peak RSS (MB) of `camber slice` as a subprocess, and its exit code."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t = time.perf_counter()
-    r = subprocess.run([str(Path(sys.executable).parent / "camber"), "slice", str(model),
-                        "-o", str(out), "--surface", surface, "--layer-height", "0.2",
-                        "--infill", "0.2", "--perimeters", "2", "--force"],
-                       capture_output=True, text=True)
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "camber"), "slice", str(model),
+                             "-o", str(out), "--surface", surface, "--layer-height", "0.2",
+                             "--infill", "0.2", "--perimeters", "2", "--force"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert proc.stderr is not None
+    err = proc.stderr.read().decode()
+    _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    if r.returncode not in (0,):
-        print(f"  exit {r.returncode}: {r.stderr.strip()[:300]}")
-    return wall, max(peak, before) / 1024.0, r.returncode
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        print(f"  exit {proc.returncode}: {err.strip()[:300]}")
+    return wall, usage.ru_maxrss / 1024.0, proc.returncode
 
 
 def main() -> int:
@@ -77,17 +79,18 @@ def main() -> int:
         for name, model, surface in cases:
             st = stages(model, surface)
             walls = []
-            peak = 0.0
+            peaks = []
             for _ in range(args.repeat):
                 wall, peak, _rc = command(model, surface, d / "out.gcode")
                 walls.append(wall)
+                peaks.append(peak)
             print(f"{name}, {surface}:")
             print("  stages (s): " + ", ".join(f"{k} {v:.3f}" for k, v in st.items()
                                                if k not in ("moves", "violations", "gcode_MB")))
             print(f"  moves {st['moves']:.0f}, G-code {st['gcode_MB']:.1f} MB, "
                   f"violations {st['violations']:.0f}")
             print(f"  camber slice (whole command): median {statistics.median(walls):.2f} s "
-                  f"of {[round(w, 2) for w in walls]}; peak RSS {peak:.0f} MB "
+                  f"of {[round(w, 2) for w in walls]}; peak RSS {max(peaks):.0f} MB "
                   f"(CuraEngine planar sphere: 2.8 s)")
     return 0
 
