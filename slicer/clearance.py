@@ -158,6 +158,62 @@ def move_groups(toolpath: Toolpath) -> NDArray[np.int64]:
     return np.cumsum(change).astype(np.int64) - 1
 
 
+@dataclass(frozen=True)
+class FilterSamples(Samples):
+    """Samples for the closed-form filter: every toolpath point (point j at time j, on move
+    j - 1) plus interior points of moves longer than the spacing.
+
+    Attributes:
+        is_point: (S,) True for toolpath points (they also start move `move` + 1).
+    """
+
+    is_point: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+def filter_samples(toolpath: Toolpath, spacing: float) -> tuple[FilterSamples, Samples]:
+    """(test samples, material samples) for the closed-form filter, both in time order.
+
+    Material: the toolpath points that end or start an extrusion, and interior samples of
+    long extrusions (z is linear along a move; the sag of z - S between samples is the
+    caller's allowance).
+    """
+    pts = toolpath.points
+    n = len(pts)
+    d = pts[1:, :2] - pts[:-1, :2]
+    length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    extra = np.zeros(n, dtype=np.int64)  # interior samples after point j (on move j)
+    extra[:-1] = np.maximum(np.ceil(length / spacing).astype(np.int64) - 1, 0)
+    pos = np.arange(n) + np.concatenate([[0], np.cumsum(extra[:-1])])  # where point j goes
+    total = n + int(extra.sum())
+    owner = np.repeat(np.arange(n), extra)  # the move of each interior sample
+    k = np.arange(owner.size) - np.repeat(pos - np.arange(n) , extra) + 1
+    frac = k / (extra[owner] + 1.0) if owner.size else np.zeros(0)
+    is_point = np.zeros(total, dtype=bool)
+    is_point[pos] = True
+    xyz = np.empty((total, 3))
+    t = np.empty(total)
+    move = np.empty(total, dtype=np.int64)
+    xyz[pos] = pts
+    t[pos] = np.arange(n)
+    move[pos] = np.maximum(np.arange(n) - 1, 0)
+    inner_at = ~is_point
+    xyz[inner_at] = pts[owner] + frac[:, None] * (pts[owner + 1] - pts[owner])
+    t[inner_at] = owner + frac
+    move[inner_at] = owner
+    tests = FilterSamples(xyz, t, move, is_point)
+    ext = toolpath.extruding
+    # material: points that end (move j - 1) or start (move j) an extrusion, and the interior
+    # samples of extrusions
+    ext_pt = np.r_[False, ext] | np.r_[ext, False]
+    mat = np.zeros(total, dtype=bool)
+    mat[pos] = ext_pt
+    mat[inner_at] = ext[owner] if owner.size else False
+    mmove = move.copy()
+    starts_ext = np.r_[ext, False] & ~np.r_[False, ext]  # point j only starts an extrusion
+    mmove[pos[starts_ext]] = np.flatnonzero(starts_ext)
+    return tests, Samples(xyz[mat], t[mat], mmove[mat])
+
+
 def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, material: Samples,
                       groups: NDArray[np.int64]) -> FloatArray:
     """An upper bound (mm) on each test point's interference with the head's parts (not the
@@ -181,15 +237,17 @@ def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, materia
     slope = np.hypot(gx, gy)
     k = upward_curvature(surface)
     rs, us = head.breakpoints()
-    rise = slope[:, None] * rs[None, :] + 0.5 * k * rs[None, :] ** 2 - us[None, :]
-    shape_term = rise.max(axis=1)
+    shape_term = np.full(len(slope), -np.inf)
+    for r, u in zip(rs, us, strict=True):  # a handful of breakpoints, each over all points
+        np.maximum(shape_term, slope * r + (0.5 * k * r * r - u), out=shape_term)
     if len(material.xyz) == 0:
         return np.full(len(tests.xyz), -np.inf)
     # G per (group, tile): cumulative over groups, then the max over neighbouring tiles
     tile = max(head.radius, 1.0)
-    allxy = np.concatenate([tests.xyz[:, :2], material.xyz[:, :2]])
-    lo = allxy.min(axis=0) - tile
-    nt = np.floor((allxy.max(axis=0) - lo) / tile).astype(np.int64) + 2
+    # material samples are among the test samples' positions (toolpath points and the same
+    # interior samples), so the tests' box holds both
+    lo = tests.xyz[:, :2].min(axis=0) - tile
+    nt = np.floor((tests.xyz[:, :2].max(axis=0) - lo) / tile).astype(np.int64) + 2
     n_groups = int(groups.max()) + 1 if groups.size else 1
 
     def tile_of(xy: FloatArray) -> NDArray[np.int64]:
@@ -289,7 +347,8 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
     head = HeadModel.from_profile(profile)
     summary: dict[str, Any] = {
         "moves": int(toolpath.n_moves),
-        "layers": int(np.unique(toolpath.layer[toolpath.layer >= 0]).size)
+        "layers": int(np.count_nonzero(np.diff(toolpath.layer) != 0) + 1
+                      - int(toolpath.layer[0] < 0))
         if toolpath.n_moves else 0,
         "tolerance_mm": tolerance,
         "surface": surface.spec(),
@@ -299,15 +358,9 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
     if toolpath.n_moves:
         groups = move_groups(toolpath)
         ext = np.flatnonzero(toolpath.extruding)
-        # material for the filters: both ends of every extrusion (z is linear along a move,
-        # and z - S departs from its chord by at most the sag allowance added below)
-        ends = Samples(np.concatenate([toolpath.points[ext], toolpath.points[ext + 1]]),
-                       np.concatenate([ext, ext + 1.0]), np.concatenate([ext, ext]))
-        order = np.argsort(ends.t, kind="stable")
-        ends = Samples(ends.xyz[order], ends.t[order], ends.move[order])
         curv = abs(float(surface.max_second_derivative))
         spacing = min(head.radius, math.sqrt(8.0 * SAG / curv)) if curv > 0 else head.radius
-        coarse_tests = densify(toolpath.points, np.arange(toolpath.n_moves), max(spacing, 0.1))
+        coarse_tests, ends = filter_samples(toolpath, max(spacing, 0.1))
         if len(ext):
             gx, gy = surface.gradient(ends.xyz[:, 0], ends.xyz[:, 1])
             summary["max_slope_deg"] = round(float(np.degrees(np.arctan(
@@ -315,7 +368,11 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
         bound = closed_form_bound(head, surface, coarse_tests, ends, groups) + 2 * SAG
         if force_exact:
             bound[:] = np.inf
-        flagged_moves = np.unique(coarse_tests.move[bound > tolerance])
+        hot = bound > tolerance
+        # a flagged toolpath point flags both moves it joins
+        flagged_moves = np.unique(np.concatenate([
+            coarse_tests.move[hot], coarse_tests.move[hot & coarse_tests.is_point] + 1]))
+        flagged_moves = flagged_moves[flagged_moves < toolpath.n_moves]
         summary["filter_points"] = len(coarse_tests.t)
         summary["exact_moves"] = int(flagged_moves.size)
         summary["exact_layers"] = int(np.unique(groups[flagged_moves]).size)
