@@ -165,7 +165,12 @@ def _merge_vertices(vertices: NDArray[np.float64], faces: NDArray[np.int64],
                     tol: float = MERGE_TOL) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Merge vertices that fall on the same point of a `tol` (mm) grid; drop unused ones."""
     q = np.round(vertices / tol).astype(np.int64)
-    order = np.lexsort(q.T[::-1])
+    # sort by one hash key instead of three (lexsort); equal points get equal keys, and rows
+    # are compared below, so a hash collision can only leave two points unmerged
+    with np.errstate(over="ignore"):
+        key = (q[:, 0] * np.int64(-7046029254386353131) + q[:, 1] * np.int64(4354685564936845319)
+               + q[:, 2] * np.int64(-4658895280553007687))
+    order = np.argsort(key, kind="stable")
     qs = q[order]
     new = np.ones(len(q), dtype=bool)
     new[1:] = (qs[1:] != qs[:-1]).any(axis=1)
@@ -189,22 +194,37 @@ def _edge_keys(faces: NDArray[np.int64], n: int) -> NDArray[np.int64]:
     return np.minimum(a, b) * n + np.maximum(a, b)
 
 
+def _edge_stats(faces: NDArray[np.int64], n: int) -> tuple[int, int, bool]:
+    """(open edges, non-manifold edges, consistent winding) of `faces` over `n` vertices.
+
+    One sort of the half-edges: an edge used once is open, more than twice non-manifold; the
+    winding is consistent when the two facets of every manifold edge run it in opposite
+    directions.
+    """
+    if len(faces) == 0:
+        return 0, 0, True
+    a = faces.ravel()
+    b = faces[:, [1, 2, 0]].ravel()
+    keys = np.minimum(a, b) * n + np.maximum(a, b)
+    order = np.argsort(keys, kind="stable")
+    ks = keys[order]
+    start = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
+    uses = np.diff(np.append(start, len(ks)))
+    forward = (a < b)[order]
+    pair = start[uses == 2]
+    consistent = bool((forward[pair] != forward[pair + 1]).all())
+    return int((uses == 1).sum()), int((uses > 2).sum()), consistent
+
+
 def _edge_counts(faces: NDArray[np.int64], n: int) -> tuple[int, int]:
     """(open edges, non-manifold edges) of `faces` over `n` vertices."""
-    if len(faces) == 0:
-        return 0, 0
-    _, counts = np.unique(_edge_keys(faces, n), return_counts=True)
-    return int((counts == 1).sum()), int((counts > 2).sum())
+    n_open, n_bad, _ = _edge_stats(faces, n)
+    return n_open, n_bad
 
 
 def _consistent_winding(faces: NDArray[np.int64], n: int) -> bool:
-    """Whether no directed manifold edge is used twice (neighbours traverse their shared edge
-    in opposite directions)."""
-    keys = _edge_keys(faces, n)
-    _, inverse, uses = np.unique(keys, return_inverse=True, return_counts=True)
-    manifold = uses[inverse.ravel()] == 2  # a non-manifold edge has no consistent winding
-    directed = np.sort((faces.ravel() * n + faces[:, [1, 2, 0]].ravel())[manifold])
-    return not bool((directed[1:] == directed[:-1]).any())
+    """Whether the two facets of every manifold edge run it in opposite directions."""
+    return _edge_stats(faces, n)[2]
 
 
 def _signed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
@@ -293,8 +313,7 @@ def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
     if (extent < MIN_EXTENT).any():
         raise SlicerInputError("flat mesh: zero thickness, nothing to slice", shown)
 
-    n_open, n_bad = _edge_counts(f, n)
-    consistent = _consistent_winding(f, n)
+    n_open, n_bad, consistent = _edge_stats(f, n)
     volume = _signed_volume(v, f)
     mesh = trimesh.Trimesh(vertices=v, faces=f, process=False)
     if not consistent:
