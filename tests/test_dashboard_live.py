@@ -21,6 +21,7 @@ from typing import Any
 import aiohttp
 import pytest
 
+from camber.host.commands.dashboard import from_data_folder
 from camber.host.demo import write_sample
 from camber.host.tui.app import DashboardApp
 from camber.host.tui.client import parse_startup_line
@@ -307,3 +308,27 @@ async def test_survives_a_daemon_restart(serve: Callable[..., Serve]) -> None:
         log = app.events_log.lines_added
         assert any("daemon disconnected" in line for line in log)
         assert sum("daemon connected" in line for line in log) >= 2
+
+
+async def test_dashboard_finds_a_local_daemon_from_its_data_folder(tmp_path: Path) -> None:
+    """`camber serve --printer sim` with a generated key; the dashboard reads URL and key from
+    the data folder (what `camber dashboard` with no flags does)."""
+    data = tmp_path / "data"
+    out = tmp_path / "serve.out"
+    with out.open("wb") as fo:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "camber.host.cli", "serve", "--printer", "sim", "--data",
+             str(data), "--api", "127.0.0.1:0"], stdout=fo, stderr=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL, cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            start_new_session=True)
+    s = Serve(proc, "", "", data / "inbox", None, tmp_path / "none")
+    try:
+        line = await until(lambda: parse_startup_line(out.read_text()), 60, "the start-up line")
+        url, key = from_data_folder(data)
+        assert url == line.api and key == line.key and key
+        app = DashboardApp(url, key, poll_interval=0.3)
+        async with app.run_test(size=(80, 24)):
+            await until(lambda: app.link_up and app.status_view.printer_state != "unknown", 20,
+                        "the app to reach the daemon")
+    finally:
+        s.stop()

@@ -248,6 +248,8 @@ class DashboardApp(App[None]):
         elif kind == "log":
             level = str(data.get("level") or "").lower()
             text = str(data.get("message") or data.get("line") or data.get("text") or data)
+            if "busy: processing" in text:  # the firmware's keepalive, every 2 s while busy
+                return
             self.events_log.add("error" if level in ("error", "critical") else
                                 "warn" if level == "warning" else "log", text, when)
         elif kind == "state":
