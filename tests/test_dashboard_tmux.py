@@ -3,6 +3,7 @@ captured with capture-pane and checked for what must be readable; `q` quits."""
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -96,3 +97,41 @@ def _wait_file(path: Path, timeout: float) -> None:
     while time.monotonic() < deadline and not path.exists():
         time.sleep(0.3)
     assert path.exists(), f"{path.name} never written"
+
+
+def test_closing_the_terminal_ends_the_demo_and_its_children(tmp_path: Path) -> None:
+    """The interactive demo gets SIGHUP when its terminal goes away: the daemon and the
+    simulator (the daemon's process group) end with it."""
+    if shutil.which("tmux") is None:
+        pytest.skip("tmux is not installed (apt-get install tmux)")
+    session = f"camber-hup-{tmp_path.name}"[:60]
+    runs = tmp_path / "runs"
+    cmd = (f"cd {tmp_path} && env -u COLUMNS -u LINES {sys.executable} -m camber.host.cli demo "
+           f"--time-scale 1 --dir {runs}")
+    tmux("-f", "/dev/null", "new-session", "-d", "-s", session, "-x", "80", "-y", "24", cmd)
+    try:
+        wait_for(session, r"printer (idle|printing)", 60)
+        info = json.loads(next(runs.glob("*/data/daemon.json")).read_text())
+        pgid = int(info["pid"])
+        assert len(_group_members(pgid)) >= 2  # the daemon and its simulator
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True, timeout=20)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and _group_members(pgid):
+        time.sleep(0.3)
+    assert not _group_members(pgid), "the daemon or simulator outlived the closed terminal"
+
+
+def _group_members(pgid: int) -> list[int]:
+    """Live processes in process group `pgid`."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            found.append(int(entry.name))
+    return found
