@@ -206,7 +206,7 @@ def _edge_stats(faces: NDArray[np.int64], n: int) -> tuple[int, int, bool]:
     a = faces.ravel()
     b = faces[:, [1, 2, 0]].ravel()
     keys = np.minimum(a, b) * n + np.maximum(a, b)
-    order = np.argsort(keys, kind="stable")
+    order = np.argsort(keys)
     ks = keys[order]
     start = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
     uses = np.diff(np.append(start, len(ks)))
@@ -214,6 +214,18 @@ def _edge_stats(faces: NDArray[np.int64], n: int) -> tuple[int, int, bool]:
     pair = start[uses == 2]
     consistent = bool((forward[pair] != forward[pair + 1]).all())
     return int((uses == 1).sum()), int((uses > 2).sum()), consistent
+
+
+def _opens_edges(faces: NDArray[np.int64], drop: NDArray[np.bool_], n: int) -> bool:
+    """Whether dropping the facets marked in `drop` leaves an edge with one facet that had
+    two or more."""
+    a = faces.ravel()
+    b = faces[:, [1, 2, 0]].ravel()
+    _, edge, uses = np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_inverse=True,
+                              return_counts=True)
+    dropped = np.bincount(edge.ravel(), weights=np.repeat(drop, 3), minlength=len(uses))
+    left = uses - dropped.astype(np.int64)
+    return bool(((left == 1) & (uses >= 2)).any())
 
 
 def _edge_counts(faces: NDArray[np.int64], n: int) -> tuple[int, int]:
@@ -290,7 +302,7 @@ def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     flat = (area <= MIN_FACET_AREA) & ~same
     keep = ~same & ~flat
-    if flat.any() and _edge_counts(f[keep], n)[0] > _edge_counts(f[~same], n)[0]:
+    if flat.any() and _opens_edges(f[~same], flat[~same], n):
         # zero-area facets with three distinct corners close T-junctions: slicing needs them
         keep = ~same
         warnings.append(f"kept {int(flat.sum())} zero-area facets that close the mesh")

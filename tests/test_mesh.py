@@ -227,3 +227,20 @@ def test_no_extension_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "part"
     path.write_bytes(_box(tmp_path).read_bytes())
     _refused(path, "no file name extension")
+
+
+def test_zero_area_facet_closing_a_t_junction_is_kept(tmp_path: Path) -> None:
+    """Split one facet at the midpoint m of its edge ab; the neighbour across ab keeps ab, and
+    the zero-area facet (b, m, a) closes the T-junction: dropping it would open the mesh."""
+    box = trimesh.creation.box((10, 10, 10))
+    v = box.vertices
+    a, b, c = box.faces[0]
+    m = 0.5 * (v[a] + v[b])
+    tris = np.concatenate([box.triangles[1:],
+                           np.array([[v[a], m, v[c]], [m, v[b], v[c]], [v[b], m, v[a]]])])
+    path = tmp_path / "tjunction.stl"
+    _write_binary(path, tris)
+    loaded = load_mesh(path)
+    assert "kept 1 zero-area facets that close the mesh" in loaded.warnings
+    assert loaded.mesh.is_watertight
+    assert loaded.volume == pytest.approx(1000.0)
