@@ -159,9 +159,8 @@ class MarlinMachine:
 
 def _machine_for(profile: Profile) -> LinkMachine:
     if profile.protocol == "dobot":
-        from .dobot_link import DobotMachine
-
-        return DobotMachine(profile)
+        raise CamberError("the Dobot binary protocol link is not implemented yet; use the "
+                          "dobot-magician profile (Marlin-based printing firmware)", profile.name)
     return MarlinMachine(profile)
 
 
@@ -264,10 +263,8 @@ class Printer:
         out = self.m.take_output()
         t = self._transport
         if out and t is not None:
-            try:
+            with contextlib.suppress(PortError):  # the reader reports a vanished port
                 t.write(out)
-            except PortError:
-                pass  # the reader notices the vanished port and reports it
 
     def _tick_loop(self) -> None:
         next_open = 0.0
@@ -303,10 +300,8 @@ class Printer:
                 self._job_active = False
                 self._job_done.set()
             if self.on_event is not None:
-                try:
+                with contextlib.suppress(Exception):  # a listener's bug must not kill the link
                     self.on_event(PrinterEvent(kind, data))
-                except Exception:  # a listener's bug must not kill the link
-                    pass
 
     # ------------------------------------------------------------------ jobs
 

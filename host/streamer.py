@@ -111,6 +111,7 @@ class MarlinStreamer:
         self.last_ack = 0.0
         self.last_poll = -math.inf
         self.ok_gap = 0.02              # smoothed seconds between acknowledgements
+        self.probe_rtt = 0.01           # smoothed round trip of a probe (s)
         self.handshake_at = 0.0
         self.handshake_tries = 0
         self.busy_seen = False
@@ -122,6 +123,9 @@ class MarlinStreamer:
         self.last_busy = -math.inf
         self._bad_resends = 0
         self._resync_from_error = False
+        self._since_poll = 0            # job lines sent since the last M105
+        self._lossy_until = -math.inf   # faults seen recently: settle the window often
+        self._probe_backoff = 1.0
 
     # ------------------------------------------------------------------ outputs
 
@@ -217,6 +221,8 @@ class MarlinStreamer:
             self.position = [ev.x, ev.y, ev.z, ev.e]
         elif isinstance(ev, mp.UnknownCommand):
             self._count("unknown_commands")
+            if self.resync is not None:
+                self._send_probe(now, after_resync=True)  # most likely the probe, damaged
             self._emit("log", level="warning", text=f"firmware: unknown command {ev.command!r}")
         elif isinstance(ev, mp.ErrorMessage):
             self._emit("log", level="error", text=f"firmware: {ev.text}")
@@ -251,10 +257,13 @@ class MarlinStreamer:
         gap = now - self.last_ack
         self.last_ack = now
         if self.resync is not None:
+            # which line a plain ok belongs to is unknown until the resync probe answers
             if ok.temps:
                 retired = self.window.ack_probe()
-                self._retired(retired, proven=True)
+                self._rtt(retired, now)
+                self._retired(retired, proven=False)
                 if any(e.after_resync for e in retired):
+                    self._probe_backoff = 1.0
                     self._end_resync()
             return
         if 0 < gap < 5.0:
@@ -264,9 +273,17 @@ class MarlinStreamer:
             self._retired(retired, proven=bool(retired) and retired[-1].n == ok.n)
         elif ok.temps:
             retired = self.window.ack_probe()
+            self._rtt(retired, now)
+            self._probe_backoff = 1.0
             self._retired(retired, proven=bool(retired) and retired[-1].code == "M105")
         else:
             self._retired(self.window.ack_plain(), proven=False)
+
+    def _rtt(self, retired: list[Entry], now: float) -> None:
+        if retired and retired[-1].probe:
+            sample = now - retired[-1].sent_at
+            if 0 <= sample < 5.0:
+                self.probe_rtt += 0.2 * (sample - self.probe_rtt)
 
     def _retired(self, entries: list[Entry], proven: bool) -> None:
         job = self.job
@@ -277,9 +294,11 @@ class MarlinStreamer:
                 self.m110_pending = False
             if job is not None and e.job_index is not None and e.job_index >= job.done_index:
                 job.done_index = e.job_index + 1
-        if job is not None and job.fence is not None and entries and proven \
-                and entries[-1].n == job.fence:
-            self._finish_job()
+        if job is not None and job.fence is not None and any(e.n == job.fence for e in entries):
+            if proven and entries[-1].n == job.fence:
+                self._finish_job()
+            else:
+                job.fence = None  # settled but not proven taken: close with another fence
 
     def _handshake_ok(self, now: float) -> None:
         if self.phase == "sync":
@@ -297,18 +316,20 @@ class MarlinStreamer:
     # ------------------------------------------------------------------ resends
 
     def _on_resend(self, n: int, now: float, from_error: bool = False) -> None:
+        """A resend request (or a line error naming the last good line). The first one of a
+        fault starts a resync; its echoes (one per line that was in transit) are ignored."""
         if self.state == "connecting":
             self._send_m110(now)
             return
         if self.resync is not None:
-            self._count("duplicate_resends")
-            if not from_error and self._resync_from_error and self._plausible(n):
-                # the Resend line names the line; the error's "Last Line" came first
-                self.resync = n
-                self.window.drop_from(n)
-            self._resync_from_error = False
-            return
-        if not self._plausible(n):
+            if n == self.resync or from_error or not self._plausible(n):
+                self._count("duplicate_resends")
+                return
+            if not self._resync_from_error:
+                self._count("duplicate_resends")
+                return
+            # the Resend line after the error that started this resync names the line
+        elif not self._plausible(n):
             # a damaged number: ignore it (a real fault repeats with every line that follows)
             self._bad_resends += 1
             self._count("implausible_resends")
@@ -317,19 +338,24 @@ class MarlinStreamer:
                                f"history (next line {self.next_n})", now, safe=True)
             return
         self._bad_resends = 0
-        self._count("resends")
+        if not self._resync_from_error:
+            self._count("resends")
+        self._lossy_until = now + 5.0
         self._resync_from_error = from_error
         self.resync = n
         self.window.drop_from(n)
         self.resend_from = None
-        self._send_probe(now, numbered=False, after_resync=True)
+        # Nothing goes behind the probes until they are answered: every echo of this fault
+        # comes before that answer (and each echo flushes the RX buffer again).
+        self._send_probe(now, after_resync=True)
+        self._send_probe(now, after_resync=True)  # two: one answer is enough
 
     def _plausible(self, n: int) -> bool:
         return n == self.next_n or (n < self.next_n and self.history.get(n) is not None)
 
     def _end_resync(self) -> None:
-        n = self.resync
-        self.resync = None
+        n, self.resync = self.resync, None
+        self._resync_from_error = False
         if n is not None and n < self.next_n:
             self.resend_from = n
 
@@ -358,12 +384,21 @@ class MarlinStreamer:
         if console:
             self.console_waiting += 1
 
-    def _send_probe(self, now: float, numbered: bool, after_resync: bool = False) -> None:
+    def _send_poll(self, now: float) -> None:
+        """A numbered M105: temperatures, and its `ok T:` settles everything before it."""
+        self._count("polls")
+        self._send_new("M105", now)
+        self._since_poll = 0
+
+    def _send_probe(self, now: float, after_resync: bool = False) -> None:
+        """An M105 probe: numbered when numbered lines may go (the firmware then also checks
+        that no line before it was lost), else unnumbered (during a resync)."""
         self._count("probes")
-        if numbered:
-            self._send_new("M105", now)
-        else:
+        if after_resync or self.resend_from is not None or self.m110_pending:
             self._write(None, "M105", now, after_resync=after_resync)
+        else:
+            self._send_new("M105", now)
+        self._since_poll = 0
 
     def _room(self, command: str, n: int | None) -> bool:
         if self.opt.one_line_at_a_time:
@@ -414,7 +449,7 @@ class MarlinStreamer:
         if job.cancelling or job.exhausted:
             if job.fence is None and self._room("M105", self.next_n):
                 job.fence = self.next_n
-                self._send_probe(now, numbered=True)
+                self._send_poll(now)
             return False
         if self.state != "printing" or job.pending is None:
             return False
@@ -425,13 +460,19 @@ class MarlinStreamer:
         job.layer = max(job.layer, line.layer)
         self.moves.feed_line(line.command)
         self._send_new(line.command, now, job_line=line)
+        self._since_poll += 1
+        if self._since_poll >= 8 and now < self._lossy_until and self.window.probes() == 0:
+            self._send_probe(now)  # oks get lost on this link: settle the count often
         return True
 
     # ------------------------------------------------------------------ timers
 
     def probe_delay(self) -> float:
-        """How long an acknowledgement may be late before a probe goes out (s)."""
-        return min(self.opt.ok_timeout, max(0.05, 6.0 * self.ok_gap))
+        """How long an acknowledgement may be late before a probe goes out (s): a few times
+        the recent gap between oks or the probes' round trip, at most `ok_timeout`."""
+        if self.resync is not None:
+            return min(self.opt.ok_timeout, max(0.004, 4.0 * self.probe_rtt))
+        return min(self.opt.ok_timeout, max(0.01, 6.0 * self.ok_gap, 4.0 * self.probe_rtt))
 
     def tick(self, now: float) -> None:
         """Handle timers: handshake retries, lost oks, silence, temperature polling, progress."""
@@ -452,12 +493,10 @@ class MarlinStreamer:
             # the oldest line has left the RX buffer (it is running, queued or lost): a probe
             # may use its room
             room = self.window.nbytes - oldest.nbytes + 16 <= self.window.capacity
-            if not long_cmd and room and waited > self.probe_delay() \
-                    and self.window.probes() < self.opt.max_probes \
-                    and now - self._last_probe_sent() > self.probe_delay():
-                self._count("timeouts")
-                numbered = self.resync is None and not self.m110_pending
-                self._send_probe(now, numbered=numbered, after_resync=self.resync is not None)
+            overdue = waited > self.probe_delay()
+            if self.resync is not None or (not long_cmd and overdue and (
+                    room or waited > 4 * self.probe_delay())):
+                self._reprobe(now)
             limit = self.opt.dead_after + 2.0 * self.moves.longest_recent()
             if long_cmd:
                 limit += self._long_allowance(oldest)
@@ -472,13 +511,28 @@ class MarlinStreamer:
         if poll_due and self.window.probes() == 0 and self.resync is None \
                 and not self.m110_pending and self._room("M105", self.next_n):
             self.last_poll = now
-            self._send_probe(now, numbered=True)
+            self._send_poll(now)
         self._pump(now)
         self._progress(now, force=False)
 
-    def _last_probe_sent(self) -> float:
-        sent = [e.sent_at for e in self.window.entries if e.probe or e.code == "M105"]
-        return max(sent) if sent else -math.inf
+    def _reprobe(self, now: float) -> None:
+        """Acknowledgements are overdue (or a resync waits): send a probe. One at a time; an
+        unanswered one is given up after a growing delay and replaced."""
+        mine = [e for e in self.window.entries
+                if e.probe and (e.after_resync or self.resync is None)]
+        delay = self.probe_delay()
+        if mine:
+            if now - max(mine[-1].sent_at, self.last_rx) <= delay * self._probe_backoff:
+                return
+            self._probe_backoff = min(self._probe_backoff * 2.0,
+                                      4.0 if self.resync is not None else 32.0)
+            self.window.remove(mine[0])
+            self._count("lost_replies")
+        elif now - self.last_rx <= delay and self.resync is None:
+            return
+        self._count("timeouts")
+        self._lossy_until = now + 5.0
+        self._send_probe(now, after_resync=self.resync is not None)
 
     def _long_allowance(self, e: Entry) -> float:
         if e.code == "G4":

@@ -97,6 +97,18 @@ class Window:
                 break
         return out
 
+    def settle_before(self, entry: Entry) -> list[Entry]:
+        """Retire every entry older than `entry` (an answered probe); `entry` stays."""
+        out = []
+        while self.entries and self.entries[0] is not entry:
+            out.append(self._pop())
+        return out
+
+    def remove(self, entry: Entry) -> None:
+        """Forget one entry (a probe given up as lost)."""
+        self.entries.remove(entry)
+        self.nbytes -= entry.nbytes
+
     def drop_from(self, n: int) -> list[Entry]:
         """Forget numbered entries n and later (the firmware refused or flushed them); probes
         sent behind them stay (they are unnumbered and may still be answered)."""

@@ -156,8 +156,8 @@ Event = (Ok | Resend | LineError | Busy | Wait | Start | Fatal | ErrorMessage | 
 _NUM = r"-?\d+(?:\.\d*)?"
 _TEMP_RE = re.compile(rf"(?<![A-Za-z@])([TBC]\d?):\s*({_NUM})(?:\s*/\s*({_NUM}))?")
 _OK_FIELD_RE = re.compile(r"\b([NPB])(\d+)\b")
-_RESEND_RE = re.compile(r"^(?:resend|rs)\b\s*:?\s*N?:?\s*(\d+)", re.IGNORECASE)
-_LAST_LINE_RE = re.compile(r"Last Line:\s*(-?\d+)", re.IGNORECASE)
+_RESEND_RE = re.compile(r"^(?:resend|rs)\b\s*:?\s*N?:?\s*(\d+)\s*$", re.IGNORECASE)
+_LAST_LINE_RE = re.compile(r"Last Line:\s*(-?\d+)\s*$", re.IGNORECASE)
 _POS_RE = re.compile(rf"\b([XYZE]):\s*({_NUM})")
 _FATAL_MARKS = ("printer halted", "kill() called", "stopped due to errors", "printer stopped")
 _LINE_ERRORS = (
@@ -207,7 +207,7 @@ def parse_line(line: str) -> Event | None:
     if not text:
         return None
     low = text.lower()
-    if low == "ok" or low.startswith(("ok ", "ok:", "ok\t")):
+    if low.startswith("ok") and (len(low) == 2 or not low[2].isalnum()):
         return _parse_ok(text[3:])
     if low.startswith(("resend", "rs ", "rs:")):
         m = _RESEND_RE.match(text)
