@@ -21,7 +21,8 @@ from typing import NoReturn
 from .errors import CamberError
 
 # Subcommands in the order `camber --help` lists them. Each issue adds its own when it works.
-COMMANDS = ["profiles", "slice", "plan", "check", "serve", "jobs", "dashboard", "demo", "sim"]
+COMMANDS = ["profiles", "print", "slice", "plan", "check", "serve", "jobs", "dashboard", "demo",
+            "sim"]
 
 
 class _Parser(argparse.ArgumentParser):
