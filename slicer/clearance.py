@@ -134,8 +134,9 @@ TEST_SPACING = 0.5
 CELL = 0.25
 #: Head collisions this many moves apart (in one layer) are merged into one record.
 MERGE_GAP = 12
-#: Allowance (mm) for z - S departing from its chord between the filter's samples.
-SAG = 0.005
+#: Largest allowance (mm) for z - S departing from its chord between the filter's samples
+#: (the curvature sets their spacing; each sample gets the allowance of its own segments).
+SAG = 0.02
 
 
 def upward_curvature(surface: Surface) -> float:
@@ -165,9 +166,11 @@ class FilterSamples(Samples):
 
     Attributes:
         is_point: (S,) True for toolpath points (they also start move `move` + 1).
+        segment: (S,) XY length (mm) of the longest sub-segment the sample ends or starts.
     """
 
     is_point: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    segment: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
 def filter_samples(toolpath: Toolpath, spacing: float) -> tuple[FilterSamples, Samples]:
@@ -200,7 +203,12 @@ def filter_samples(toolpath: Toolpath, spacing: float) -> tuple[FilterSamples, S
     xyz[inner_at] = pts[owner] + frac[:, None] * (pts[owner + 1] - pts[owner])
     t[inner_at] = owner + frac
     move[inner_at] = owner
-    tests = FilterSamples(xyz, t, move, is_point)
+    sub = np.zeros(n)  # sub-segment length of move j (between its samples)
+    sub[:-1] = length / (extra[:-1] + 1.0)
+    seg = np.empty(total)
+    seg[pos] = np.maximum(sub, np.r_[0.0, sub[:-1]])
+    seg[inner_at] = sub[owner]
+    tests = FilterSamples(xyz, t, move, is_point, seg)
     ext = toolpath.extruding
     # material: points that end (move j - 1) or start (move j) an extrusion, and the interior
     # samples of extrusions
@@ -215,7 +223,7 @@ def filter_samples(toolpath: Toolpath, spacing: float) -> tuple[FilterSamples, S
 
 
 def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, material: Samples,
-                      groups: NDArray[np.int64]) -> FloatArray:
+                      groups: NDArray[np.int64], spacing: float = 0.0) -> FloatArray:
     """An upper bound (mm) on each test point's interference with the head's parts (not the
     gantry), from the surface alone: the closed-form first filter.
 
@@ -226,6 +234,9 @@ def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, materia
     ``max_r (|grad S(p)| r + k r^2 / 2 - u(r)) + G - g(p)``, checked at the underside's
     breakpoints (the bound is convex between them). For a uniform slope this is the slope
     against the limiting angle; at the block radius the rise against the block height.
+
+    `spacing` (mm) is the largest XY distance between consecutive test samples along a move,
+    so that the bound holds between them too (up to the sag allowance the caller adds).
 
     Returns:
         (T,) bound per test sample; -inf where no material is near.
@@ -243,7 +254,9 @@ def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, materia
     if len(material.xyz) == 0:
         return np.full(len(tests.xyz), -np.inf)
     # G per (group, tile): cumulative over groups, then the max over neighbouring tiles
-    tile = max(head.radius, 1.0)
+    # tiles of the head's radius plus the sample spacing: a point between two samples then
+    # has all material within the head's radius inside the 3 x 3 tiles of either sample
+    tile = max(head.radius + spacing, 1.0)
     # material samples are among the test samples' positions (toolpath points and the same
     # interior samples), so the tests' box holds both
     lo = tests.xyz[:, :2].min(axis=0) - tile
@@ -324,9 +337,10 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
     Reach: every point inside the build volume; for arms, within the joint limits.
     Clearance: first the closed form (:func:`closed_form_bound`) at points along every move
     (travel included) close enough that the surface's sag between them stays under
-    :data:`SAG`; the moves it cannot clear are tested exactly, at points every
-    :data:`TEST_SPACING` mm, against the heightmap of the material printed before them
-    (:func:`camber.slicer.heightmap.exact_check`). The gantry is checked exactly everywhere.
+    :data:`SAG` (each point gets its own segments' sag as an allowance); the moves it cannot
+    clear are tested exactly, at points every :data:`TEST_SPACING` mm, against the heightmap
+    of the material printed before them (:func:`camber.slicer.heightmap.exact_check`). The
+    gantry is checked exactly everywhere.
 
     Args:
         toolpath: the job (points (N, 3) mm).
@@ -359,13 +373,15 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
         groups = move_groups(toolpath)
         ext = np.flatnonzero(toolpath.extruding)
         curv = abs(float(surface.max_second_derivative))
-        spacing = min(head.radius, math.sqrt(8.0 * SAG / curv)) if curv > 0 else head.radius
-        coarse_tests, ends = filter_samples(toolpath, max(spacing, 0.1))
+        spacing = max(min(head.radius, math.sqrt(8.0 * SAG / curv)) if curv > 0
+                      else head.radius, 0.1)
+        coarse_tests, ends = filter_samples(toolpath, spacing)
         if len(ext):
             gx, gy = surface.gradient(ends.xyz[:, 0], ends.xyz[:, 1])
             summary["max_slope_deg"] = round(float(np.degrees(np.arctan(
                 np.hypot(gx, gy).max()))), 2)
-        bound = closed_form_bound(head, surface, coarse_tests, ends, groups) + 2 * SAG
+        bound = closed_form_bound(head, surface, coarse_tests, ends, groups, spacing)
+        bound += 2.0 * curv * coarse_tests.segment ** 2 / 8.0  # sag: the test's and material's
         if force_exact:
             bound[:] = np.inf
         hot = bound > tolerance
