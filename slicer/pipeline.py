@@ -109,6 +109,9 @@ def validate(settings: SliceSettings, profile: Profile) -> float:
         raise SlicerInputError("top and bottom layers must be >= 0")
     if settings.line_width is not None and not settings.line_width > 0:
         raise SlicerInputError("line width must be > 0 mm")
+    if (settings.perimeters == 0 and settings.infill == 0 and settings.top_layers == 0
+            and settings.bottom_layers == 0):
+        raise SlicerInputError("nothing to print with no perimeters, no infill and no skins")
     if not settings.tolerance > 0:
         raise SlicerInputError("tolerance must be > 0 mm")
     return float(h)
@@ -172,8 +175,8 @@ def slice_model(path: str | Path, profile: Profile, settings: SliceSettings,
     offsets = np.array([layer.offset for layer in layers], dtype=float)
     lifted = lift(paths, offsets, surface, settings.tolerance, settings.comb_max)
     if len(lifted.points) < 2:
-        raise SlicerInputError("nothing to print: the part is thinner than one line width",
-                               str(path))
+        raise SlicerInputError("nothing to print: the part is nowhere wider than about two "
+                               f"line widths ({2 * w:g} mm)", str(path))
     lap("lift")
     e = extrusion(lifted.points, lifted.kind, lifted.layer, offsets, surface, line_width=w,
                   layer_height=h, filament_diameter=profile.filament_diameter,
