@@ -175,8 +175,8 @@ def slice_model(path: str | Path, profile: Profile, settings: SliceSettings,
     offsets = np.array([layer.offset for layer in layers], dtype=float)
     lifted = lift(paths, offsets, surface, settings.tolerance, settings.comb_max)
     if len(lifted.points) < 2:
-        raise SlicerInputError("nothing to print: the part is nowhere wider than about two "
-                               f"line widths ({2 * w:g} mm)", str(path))
+        raise SlicerInputError("nothing to print: the part is nowhere wider than about one "
+                               f"line width ({w:g} mm)", str(path))
     lap("lift")
     e = extrusion(lifted.points, lifted.kind, lifted.layer, offsets, surface, line_width=w,
                   layer_height=h, filament_diameter=profile.filament_diameter,
