@@ -25,6 +25,7 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {
         "box": export(trimesh.creation.box((12.0, 10.0, 3.0)), d, "box"),
         "block": export(paper_block(top=6.0, lx=20.0, ly=10.0), d, "block"),
+        "thin": export(trimesh.creation.box((0.3, 0.3, 4.0)), d, "thin"),
         "garbage": garbage,
         "empty": empty,
     }
@@ -71,6 +72,9 @@ def test_curved_slice_reports_its_slope(models: dict[str, Path], tmp_path: Path)
     (["box", "--layer-height", "abc"], "layer-height"),
     (["box", "--perimeters", "-2"], "perimeters"),
     (["box", "--profile", "no-such-printer"], "unknown profile"),
+    (["thin"], "nowhere wider than about one line width"),
+    (["box", "--perimeters", "0", "--infill", "0", "--top-layers", "0", "--bottom-layers", "0"],
+     "nothing to print"),
 ])
 def test_bad_input_is_one_line_and_exit_2(models: dict[str, Path], tmp_path: Path,
                                           args: list[str], needle: str) -> None:
