@@ -52,7 +52,8 @@ class Samples:
 
 
 def densify(points: FloatArray, moves: IntArray, spacing: float) -> Samples:
-    """Samples at most `spacing` mm apart (in XY) along the given moves, both ends included.
+    """Samples at most `spacing` mm apart (in XY) along the given moves, both ends included
+    (once: a move that follows the previous one in `moves` starts where that one ends).
 
     Args:
         points: (N, 3) toolpath points; move i runs from points[i] to points[i + 1].
@@ -71,6 +72,11 @@ def densify(points: FloatArray, moves: IntArray, spacing: float) -> Samples:
     starts = np.cumsum(counts) - counts
     j = np.arange(owner.size) - starts[owner]
     frac = j / n[owner]
+    # the start of a move that follows the previous one in the list is that one's end
+    keep = np.ones(owner.size, dtype=bool)
+    follows = np.r_[False, np.diff(moves) == 1]
+    keep[starts[follows]] = False
+    owner, frac = owner[keep], frac[keep]
     xyz = a[owner] + frac[:, None] * (b - a)[owner]
     mv = moves[owner]
     return Samples(xyz, mv + frac, mv)
@@ -173,8 +179,10 @@ class ExactTester:
     radius + one line width) covers the bead's own width and its neighbour.
     """
 
-    def __init__(self, head: HeadModel, hmap: Heightmap) -> None:
+    def __init__(self, head: HeadModel, hmap: Heightmap, tolerance: float = 0.0) -> None:
         self.head = head
+        self._tol = tolerance
+        self._u_min = float(head.underside(np.array([head.exempt]))[0])
         self.hmap = hmap
         self.reach = head.radius  # beyond: gantry, checked globally
         block = hmap.cell * hmap.factor
@@ -208,12 +216,17 @@ class ExactTester:
         ii = ci[:, None] + self._coarse_off[None, :, 0]
         jj = cj[:, None] + self._coarse_off[None, :, 1]
         hz = h.coarse[ii, jj]  # the grid's margin covers every stencil (see exact_check)
+        # blocks no point can collide with (not higher than the lowest part of the head
+        # above any of the points) are dropped for the whole chunk
+        useful = np.flatnonzero((hz - xyz[:, 2:3]).max(axis=0) > self._u_min + self._tol)
+        ii, jj, hz = ii[:, useful], jj[:, useful], hz[:, useful]
+        off = self._coarse_off[useful]
         # distance from p to the nearest and the farthest point of each block (float32: mm
         # to well under a micron at bed scale)
         fx = ((h.x0 + ci * block) - xyz[:, 0]).astype(np.float32)
         fy = ((h.y0 + cj * block) - xyz[:, 1]).astype(np.float32)
-        bx0 = fx[:, None] + (self._coarse_off[None, :, 0] * block).astype(np.float32)
-        by0 = fy[:, None] + (self._coarse_off[None, :, 1] * block).astype(np.float32)
+        bx0 = fx[:, None] + (off[None, :, 0] * block).astype(np.float32)
+        by0 = fy[:, None] + (off[None, :, 1] * block).astype(np.float32)
         nx = np.maximum(np.maximum(bx0, -(bx0 + block)), 0.0)
         ny = np.maximum(np.maximum(by0, -(by0 + block)), 0.0)
         dmin = np.hypot(nx, ny)
@@ -227,8 +240,11 @@ class ExactTester:
         # lower: the block's highest sample is somewhere in it, so at most dmax away
         u_lo = np.where((dmin >= ex) & (dmax <= self.reach), self._u(dmax), np.inf)
         lo_all = hz - z - u_lo
-        arg = np.argmax(lo_all, axis=1)
         rows = np.arange(len(xyz))
+        if not useful.size:
+            none = np.full(len(xyz), -np.inf)
+            return Bounds(none, none.copy(), np.zeros(len(xyz)), block_upper, ii, jj)
+        arg = np.argmax(lo_all, axis=1)
         return Bounds(block_upper.max(axis=1), lo_all[rows, arg], dmax[rows, arg],
                       block_upper, ii, jj)
 
@@ -310,7 +326,7 @@ def exact_check(head: HeadModel, material: Samples, tests: Samples, flagged: Int
     if flagged.size == 0:
         return empty
     hmap = Heightmap.covering(lo, hi, 2 * head.radius + 3 * cell * factor, cell, factor)
-    tester = ExactTester(head, hmap)
+    tester = ExactTester(head, hmap, tolerance)
     # material index where each flagged point's time begins (material strictly before it)
     mat_end = np.searchsorted(mat_t, tests.t[flagged], side="left")
     deposited = 0
