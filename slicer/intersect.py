@@ -210,7 +210,8 @@ def _order_paths(nxt: IntArray) -> tuple[IntArray, IntArray, NDArray[np.bool_]]:
 
 
 def intersect(vertices: FloatArray, faces: IntArray, surface: Surface | None,
-              planes: FloatArray, gap_tol: float = 1.0) -> Rings:
+              planes: FloatArray, gap_tol: float = 1.0,
+              sheared: FloatArray | None = None) -> Rings:
     """Cut a (refined) mesh by the surfaces z = S(x, y) + p_j and chain the loops.
 
     Args:
@@ -220,9 +221,12 @@ def intersect(vertices: FloatArray, faces: IntArray, surface: Surface | None,
         planes: (L,) ascending offsets p_j (mm).
         gap_tol: open chains whose ends lie within this distance (mm) are closed; longer open
             chains are dropped with a warning.
+        sheared: (V,) z - S at the vertices when already known (mm).
     """
     planes = np.asarray(planes, dtype=np.float64)
-    if surface is None:
+    if sheared is not None:
+        w = np.asarray(sheared, dtype=np.float64)
+    elif surface is None:
         w = vertices[:, 2].copy()
     else:
         w = vertices[:, 2] - surface.height(vertices[:, 0], vertices[:, 1])

@@ -109,7 +109,7 @@ def section_rings(prepared: Prepared, offsets: NDArray[np.float64]) -> Rings:
     Ring points are 3-D: on the part's facets and on their surface (to rounding error).
     """
     return intersect(prepared.vertices, prepared.faces, prepared.surface,
-                     np.asarray(offsets, dtype=np.float64))
+                     np.asarray(offsets, dtype=np.float64), sheared=prepared.sheared)
 
 
 def slice_layers(placed: PlacedMesh, surface: Surface, layer_height: float,
@@ -122,8 +122,8 @@ def slice_layers(placed: PlacedMesh, surface: Surface, layer_height: float,
     prepared = prepare(placed, surface)
     offsets = layer_offsets(prepared.sheared, layer_height)
     rings = section_rings(prepared, offsets - 0.5 * layer_height)
-    (placed.warnings if warnings is None else warnings).extend(
-        w for w in rings.warnings if w not in (placed.warnings if warnings is None else warnings))
+    sink = placed.warnings if warnings is None else warnings
+    sink.extend(w for w in rings.warnings if w not in sink)
     regions = build_regions(rings, len(offsets))
     return [Layer(k, float(c), region) for k, (c, region) in enumerate(zip(offsets, regions,
                                                                           strict=True))]

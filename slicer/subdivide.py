@@ -39,26 +39,6 @@ def max_edge_for(curvature: float, tol: float) -> float:
     return math.sqrt(6.0 * tol / curvature)
 
 
-def unique_edges(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Distinct edges of a mesh.
-
-    Args:
-        faces: (F, 3) vertex indices.
-
-    Returns:
-        edges: (E, 2) vertex indices, smaller first.
-        face_edges: (F, 3) index into `edges` of edge i = (corner i, corner i+1) of each facet.
-    """
-    pairs = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    lo = np.minimum(pairs[:, 0], pairs[:, 1])
-    hi = np.maximum(pairs[:, 0], pairs[:, 1])
-    n = int(faces.max()) + 1 if len(faces) else 1
-    key = lo * n + hi
-    ukey, inverse = np.unique(key, return_inverse=True)
-    edges = np.stack([ukey // n, ukey % n], axis=1).astype(np.int64)
-    return edges, inverse.reshape(-1, 3).astype(np.int64)
-
-
 class TooManyFacets(ValueError):
     """Refinement would exceed its facet budget (the surface is too curved for the part)."""
 
