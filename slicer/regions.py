@@ -68,6 +68,18 @@ def _nest(polys: NDArray[np.object_], areas: NDArray[np.float64]) -> MultiPolygo
             out.extend(_as_multipolygon(shapely.make_valid(poly)).geoms)
         else:
             out.append(poly)
+    if len(out) > 1:
+        # shells of a valid section are disjoint; touching solids (two bodies sharing a face)
+        # give shells that touch or overlap: merge those
+        shells_arr = np.array(out, dtype=object)
+        box = shapely.bounds(shells_arr)  # (n, 4): candidates are pairs whose boxes overlap
+        lo, hi = box[:, :2], box[:, 2:]
+        overlap = ((lo[:, None, :] <= hi[None, :, :]) & (lo[None, :, :] <= hi[:, None, :]))
+        a, b = np.nonzero(overlap.all(axis=2))
+        pair = a < b
+        if pair.any() and shapely.intersects(shells_arr[a[pair]], shells_arr[b[pair]]).any():
+            return MultiPolygon([orient(p, 1.0)
+                                 for p in _as_multipolygon(shapely.unary_union(out)).geoms])
     return MultiPolygon([orient(p, 1.0) for p in out])
 
 

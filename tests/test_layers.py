@@ -519,3 +519,16 @@ def test_refined_facets_are_flat_within_tolerance(surface: Surface) -> None:
         d = np.roll(corners, -1, axis=1) - corners
         along_y = np.abs(d[..., 0]) < 1e-9
         assert np.abs(d[..., 1][along_y]).max() > 1.0
+
+
+@pytest.mark.parametrize("surface", [Planar(), QUADRATICS[0]], ids=lambda s: s.spec())
+def test_solids_touching_along_faces(surface: Surface) -> None:
+    """Three boxes sharing faces, vertices merged: non-manifold edges where they meet. The
+    regions are the union's, valid."""
+    parts = [trimesh.creation.box(bounds=[[-10, -5, 0], [0, 5, 5]]),
+             trimesh.creation.box(bounds=[[0, -5, 0], [10, 5, 5]]),
+             trimesh.creation.box(bounds=[[-10, -5, 5], [10, 5, 8]])]
+    m = trimesh.util.concatenate(parts)
+    m.merge_vertices()
+    assert not m.is_watertight or not m.is_winding_consistent or len(m.faces) == 36
+    check_prism(m, box(-10, -5, 10, 5), 8.0, surface, tol_area=0.25)

@@ -92,3 +92,15 @@ def test_grid_of_nested_squares(cells: list[tuple[int, int]], depth: int) -> Non
     assert abs(region.area - expected.area) < 1e-9
     assert region.symmetric_difference(expected).area < 1e-9
     assert region.within(box(-20, -20, 200, 200))
+
+
+def test_touching_shells_are_merged() -> None:
+    """Two solids sharing a face (a non-manifold mesh) give loops that touch: the region is
+    their union, valid, not two polygons sharing an edge."""
+    left = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]], dtype=float)
+    right = left + np.array([10.0, 0.0, 0.0])
+    island = square(50, 50, 2)
+    (region,) = build_regions(rings_of([(0, left), (0, right), (0, island)]), 1)
+    assert region.is_valid
+    assert len(region.geoms) == 2
+    assert abs(region.area - 216.0) < 1e-9
