@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 from numpy.typing import NDArray
-from test_fit import dome_of_revolution, heightfield_solid
+from test_fit import heightfield_solid
 
 from conftest import run_camber
 
@@ -37,9 +37,9 @@ def test_paper_block_passes_with_its_surface(paper_block: Path) -> None:
     assert m and 20.0 < float(m.group(1)) < 22.5
 
 
-@pytest.mark.parametrize("a", ["-0.05", "-0.2"])
-def test_paper_block_fails_with_steeper_surfaces(paper_block: Path, a: str) -> None:
-    r = run_camber("check", str(paper_block), "--surface", f"quadratic:A={a},B=0")
+def test_paper_block_fails_with_a_steeper_surface(paper_block: Path) -> None:
+    r = run_camber("check", str(paper_block), "--surface", "quadratic:A=-0.05,B=0",
+                   "--layer-height", "0.3")
     assert r.returncode == 3, r.stdout + r.stderr
     assert "NOT printable" in r.stdout
     records = re.findall(r"layer (\d+) at x=([\d.]+) y=([\d.]+) z=([\d.]+): (.+?) collides by "
@@ -49,10 +49,14 @@ def test_paper_block_fails_with_steeper_surfaces(paper_block: Path, a: str) -> N
         assert what in ("nozzle cone", "nozzle hex", "heater block", "gantry")
         assert 95.0 <= float(x) <= 125.0 and 90.0 <= float(y) <= 130.0  # on the part
         assert float(amount) >= 0.05 and int(layer) >= 0
+    # the summary per part names the worst place
+    assert re.search(r"^  (nozzle cone|nozzle hex|heater block): \d+ moves in \d+ runs, layers "
+                     r"\d+\.\.\d+; worst [\d.]+ mm at layer \d+ x=", r.stdout, re.M)
 
 
-def test_json_report(paper_block: Path) -> None:
-    r = run_camber("check", str(paper_block), "--surface", "quadratic:A=-0.05,B=0", "--json")
+def test_json_report_of_the_steepest_surface(paper_block: Path) -> None:
+    r = run_camber("check", str(paper_block), "--surface", "quadratic:A=-0.2,B=0", "--json",
+                   "--layer-height", "0.3")
     assert r.returncode == 3, r.stderr
     data = json.loads(r.stdout)
     assert data["ok"] is False and data["profile"] == "marlin-generic"
@@ -61,8 +65,17 @@ def test_json_report(paper_block: Path) -> None:
     v = data["violations"][0]
     assert {"layer", "x", "y", "z", "what", "amount", "unit", "move", "count"} <= set(v)
     assert v["unit"] == "mm"
+    # much steeper than A=-0.05 (slopes to 76 degrees): the heater block digs in by mm
+    assert max(rec["amount"] for rec in data["violations"]) > 2.0
+    assert len({rec["layer"] for rec in data["violations"]}) > 10
+
+
+def test_json_report_when_printable(paper_block: Path) -> None:
     ok = run_camber("check", str(paper_block), "--surface", "quadratic:A=-0.02,B=0", "--json")
-    assert ok.returncode == 0 and json.loads(ok.stdout)["violations"] == []
+    assert ok.returncode == 0
+    data = json.loads(ok.stdout)
+    assert data["ok"] is True and data["violations"] == []
+    assert data["summary"]["max_slope_deg"] < data["summary"]["head_slope_limit_deg"]
 
 
 def test_magician_reach(tmp_path: Path) -> None:
@@ -99,11 +112,13 @@ def test_bad_input_is_one_line(tmp_path: Path, paper_block: Path) -> None:
 def test_slice_refuses_and_force_writes(paper_block: Path, tmp_path: Path) -> None:
     out = tmp_path / "steep.gcode"
     spec = "quadratic:A=-0.05,B=0"
-    r = run_camber("slice", str(paper_block), "-o", str(out), "--surface", spec)
+    r = run_camber("slice", str(paper_block), "-o", str(out), "--surface", spec,
+                   "--layer-height", "0.3")
     assert r.returncode == 3, r.stdout + r.stderr
     assert not out.exists()
     assert "collides by" in r.stderr
-    r = run_camber("slice", str(paper_block), "-o", str(out), "--surface", spec, "--force")
+    r = run_camber("slice", str(paper_block), "-o", str(out), "--surface", spec, "--force",
+                   "--layer-height", "0.3")
     assert r.returncode == 0, r.stderr
     head = out.read_text().splitlines()[:60]
     assert any("forced" in line.lower() or "violation" in line.lower() for line in head)
@@ -111,7 +126,9 @@ def test_slice_refuses_and_force_writes(paper_block: Path, tmp_path: Path) -> No
 
 def test_auto_surface_reports_the_deviation(tmp_path: Path) -> None:
     dome = tmp_path / "dome.stl"
-    dome_of_revolution(15.0, lambda r: 2.0 + 0.012 * (225.0 - r * r)).export(dome)
+    # a square part with a paraboloid dome on top (slopes up to 21 degrees)
+    heightfield_solid(lambda x, y: 3.0 + 0.012 * (200.0 - x * x - y * y), 20, 20, 41,
+                      41).export(dome)
     r = run_camber("check", str(dome), "--surface", "auto", "--json")
     assert r.returncode == 0, r.stdout + r.stderr
     data = json.loads(r.stdout)
