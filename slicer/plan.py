@@ -59,8 +59,8 @@ def _section(result: SliceResult, axis: int) -> shapely.Geometry:
 
 
 def _layer_curves(result: SliceResult, axis: int, section: shapely.Geometry,
-                  count: int) -> list[NDArray[np.float64]]:
-    """A few layer surfaces through the section: polylines (M, 2) in (u, z)."""
+                  count: int) -> list[tuple[int, NDArray[np.float64]]]:
+    """A few layer surfaces through the section: (layer k, polyline (M, 2) in (u, z))."""
     offsets = result.toolpath.layer_offsets
     if len(offsets) == 0 or section.is_empty:
         return []
@@ -74,9 +74,10 @@ def _layer_curves(result: SliceResult, axis: int, section: shapely.Geometry,
     curves = shapely.linestrings([np.column_stack([u, s + offsets[k]]) for k in ks])
     cut = shapely.intersection(curves, section.buffer(1e-6))
     out = []
-    for part in shapely.get_parts(shapely.get_parts(cut)):
-        if shapely.get_type_id(part) == 1 and not part.is_empty:
-            out.append(np.asarray(shapely.get_coordinates(part)))
+    for k, piece in zip(ks.tolist(), cut, strict=True):
+        for part in shapely.get_parts(piece):
+            if shapely.get_type_id(part) == 1 and not part.is_empty:
+                out.append((k, np.asarray(shapely.get_coordinates(part))))
     return out
 
 
@@ -120,8 +121,9 @@ def render_plan(result: SliceResult, out: str | Path, layer: int | None = None,
                 for hole in poly.interiors:
                     ax.fill(*hole.xy, color="#dddddd", zorder=2)
         curves = _layer_curves(result, axis, section, surfaces)
-        curves_drawn += len(curves)
-        for c in curves:
+        n_surfaces = len({k for k, _ in curves})
+        curves_drawn += n_surfaces
+        for _, c in curves:
             ax.plot(c[:, 0], c[:, 1], color="#1f77b4", lw=1.0, zorder=3)
         if len(viol):
             ax.scatter(vx if axis == 1 else vy, vz, marker="x", color="red", s=30, zorder=5,
@@ -133,7 +135,7 @@ def render_plan(result: SliceResult, out: str | Path, layer: int | None = None,
         ax.autoscale_view()
         fixed = "y" if axis == 1 else "x"
         ax.set_title(f"side view: section at {fixed} = {placed.centre_xy[axis]:g}, "
-                     f"{len(curves)} layer surfaces", fontsize=9)
+                     f"{n_surfaces} layer surfaces", fontsize=9)
     top = views[2]
     top.add_collection(PolyCollection(cast(Any, tri[:, :, :2]), facecolors="#eeeeee",
                                       edgecolors="none", antialiased=False, zorder=1))
