@@ -268,22 +268,23 @@ def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, materia
         return np.asarray(t[:, 0] * nt[1] + t[:, 1], dtype=np.int64)
 
     g_mat = material.xyz[:, 2] - surface.height(material.xyz[:, 0], material.xyz[:, 1])
-    table = np.full((n_groups, int(nt[0] * nt[1])), -np.inf)
-    np.maximum.at(table, (groups[material.move], tile_of(material.xyz[:, :2])), g_mat)
-    table = np.maximum.accumulate(table, axis=0).reshape(n_groups, int(nt[0]), int(nt[1]))
+    flat_table: FloatArray = np.full((n_groups, int(nt[0] * nt[1])), -np.inf)
+    np.maximum.at(flat_table, (groups[material.move], tile_of(material.xyz[:, :2])), g_mat)
+    sx, sy = int(nt[0]), int(nt[1])
+    table = np.maximum.accumulate(flat_table, axis=0).reshape(n_groups, sx, sy)
     padded = np.pad(table, ((0, 0), (1, 1), (1, 1)), constant_values=-np.inf)
-    near = np.full(table.shape, -np.inf)
+    near = np.full((n_groups, sx, sy), -np.inf)
     for di in (0, 1, 2):
         for dj in (0, 1, 2):
-            near = np.maximum(near, padded[:, di:di + table.shape[1], dj:dj + table.shape[2]])
-    near = near.reshape(n_groups, -1)
+            near = np.maximum(near, padded[:, di:di + sx, dj:dj + sy])
+    near_flat = near.reshape(n_groups, -1)
     # a point before its group's first extrusion (a retraction or travel into the layer) sees
     # only the groups before it
     first_t = np.full(n_groups, np.inf)
     np.minimum.at(first_t, groups[material.move], material.t)
     g_of = groups[tests.move]
     g_of = np.where(tests.t <= first_t[g_of], g_of - 1, g_of)
-    big = np.where(g_of >= 0, near[np.maximum(g_of, 0), tile_of(tests.xyz[:, :2])], -np.inf)
+    big = np.where(g_of >= 0, near_flat[np.maximum(g_of, 0), tile_of(tests.xyz[:, :2])], -np.inf)
     return np.asarray(shape_term + big - g_test, dtype=float)
 
 

@@ -102,7 +102,7 @@ def head_clears(surface: Surface, footprint: FloatArray, head: HeadModel,
     return True
 
 
-def _printed_deviation(g: FloatArray, lo: float, h: float) -> FloatArray:
+def _printed_deviation(g: FloatArray, lo: float | FloatArray, h: float) -> FloatArray:
     """(..., P) true top minus printed top, z - S units (mm), for layers c_k = lo + h (k + 1)
     (`lo` broadcast against g): the printed top is the highest layer whose mid-surface
     c_k - h/2 lies under the true top."""
@@ -131,7 +131,7 @@ def top_deviation(pts: FloatArray, w: FloatArray, sheared_all: FloatArray,
     dev = _printed_deviation(g, lo, h)
     stride = max(1, len(g) // 20000)  # the phase scan on at most ~20k samples
     gs, ws = g[::stride], ww[::stride] / ww[::stride].sum()
-    shift = np.arange(phases)[:, None] * (h / phases)
+    shift: FloatArray = np.arange(phases, dtype=float)[:, None] * (h / phases)
     dev_p = _printed_deviation(gs[None, :], lo - shift, h)  # (phases, P)
     rms_p = np.sqrt((ws[None, :] * dev_p * dev_p).sum(axis=1))
     best = int(np.argmin(rms_p))

@@ -13,8 +13,9 @@ from numpy.typing import NDArray
 from camber.host import profiles
 from camber.slicer.fit import auto_surface
 from camber.slicer.head import HeadModel
-from camber.slicer.mesh import load_mesh, place
+from camber.slicer.mesh import PlacedMesh, load_mesh, place
 from camber.slicer.pipeline import SliceSettings, slice_model
+from camber.slicer.profile import Profile
 from camber.slicer.surfaces import Planar, Quadratic
 
 Top = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
@@ -52,8 +53,8 @@ def dome_of_revolution(radius: float, top: Callable[[NDArray[np.float64]], NDArr
     return trimesh.creation.revolve(poly, sections=128)
 
 
-def placed_from(mesh: trimesh.Trimesh, tmp_path: Path, name: str, profile: str
-                = "marlin-generic") -> tuple[object, object]:
+def placed_from(mesh: trimesh.Trimesh, tmp_path: Path, name: str,
+                profile: str = "marlin-generic") -> tuple[PlacedMesh, Profile]:
     path = tmp_path / f"{name}.stl"
     mesh.export(path)
     prof = profiles.load(profile)
@@ -65,7 +66,7 @@ def test_fit_recovers_an_elliptic_top(tmp_path: Path) -> None:
         return 12.0 - 0.01 * (x - 3.0) ** 2 - 0.004 * (y + 2.0) ** 2
 
     placed, prof = placed_from(heightfield_solid(top, 30, 40), tmp_path, "ell")
-    surf, info = auto_surface(placed, prof, 0.2)  # type: ignore[arg-type]
+    surf, info = auto_surface(placed, prof, 0.2)
     assert isinstance(surf, Quadratic) and info["scale"] == 1.0
     fitted = info["fitted"]
     assert fitted["A"] == pytest.approx(-0.01, rel=0.02)
@@ -80,7 +81,7 @@ def test_paraboloid_dome_deviation_factor(tmp_path: Path) -> None:
     """The measured factor: a dome whose top is a paraboloid (slopes within the head's)."""
     dome = dome_of_revolution(30.0, lambda r: 3.0 + 0.008 * (900.0 - r * r))
     placed, prof = placed_from(dome, tmp_path, "para")
-    _, info = auto_surface(placed, prof, 0.2)  # type: ignore[arg-type]
+    _, info = auto_surface(placed, prof, 0.2)
     assert info["scale"] == 1.0
     auto, planar = info["top_deviation"], info["planar_top_deviation"]
     # planar: a sawtooth of the layer height over the whole top, h / sqrt(12) rms
@@ -97,7 +98,7 @@ def test_spherical_cap_deviation_factor(tmp_path: Path) -> None:
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=100.0)
     cap = sphere.slice_plane([0, 0, 92.0], [0, 0, 1], cap=True)
     placed, prof = placed_from(cap, tmp_path, "cap")
-    _, info = auto_surface(placed, prof, 0.2)  # type: ignore[arg-type]
+    _, info = auto_surface(placed, prof, 0.2)
     assert info["factor"] > 1.8
     assert info["steps_factor"] > 20
 
@@ -125,7 +126,7 @@ def test_steep_dome_is_flattened_until_the_head_clears(tmp_path: Path) -> None:
 def test_flat_top_stays_flat(tmp_path: Path) -> None:
     box = trimesh.creation.box(extents=[20, 30, 10])
     placed, prof = placed_from(box, tmp_path, "box")
-    surf, info = auto_surface(placed, prof, 0.2)  # type: ignore[arg-type]
+    surf, info = auto_surface(placed, prof, 0.2)
     assert isinstance(surf, Planar | Quadratic)
     assert abs(info["fitted"]["A"]) < 1e-9 and abs(info["fitted"]["B"]) < 1e-9
     assert info["top_deviation"]["best_phase_rms_mm"] < 1e-6
