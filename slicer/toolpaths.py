@@ -219,16 +219,19 @@ def _raster_segments_shapely(area: BaseGeometry, pos: FloatArray, vertical: bool
     return np.asarray(seg[keep], dtype=float)
 
 
-def _rings_block(geom: BaseGeometry, kind: MoveKind, min_len: float) -> tuple[FloatArray,
-                                                                             KindArray]:
-    """All rings (exteriors and holes) of ``geom`` as one polyline with travel connectors."""
+def _rings(geom: BaseGeometry, min_len: float) -> NDArray[np.object_]:
+    """All rings (exteriors and holes) of ``geom`` at least ``min_len`` long (mm)."""
     if geom.is_empty:
-        return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
+        return np.zeros(0, dtype=object)
     polys = shapely.get_parts(geom)
     polys = polys[shapely.get_type_id(polys) == 3]
     rings = shapely.get_rings(polys)
     rings = rings[~shapely.is_missing(rings)]
-    rings = rings[shapely.length(rings) >= min_len]
+    return np.asarray(rings[shapely.length(rings) >= min_len], dtype=object)
+
+
+def _rings_block(rings: NDArray[np.object_], kind: MoveKind) -> tuple[FloatArray, KindArray]:
+    """Rings as one polyline with travel connectors between them."""
     if len(rings) == 0:
         return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
     pts, idx = shapely.get_coordinates(rings, return_index=True)
@@ -260,13 +263,39 @@ def _join(blocks: list[tuple[FloatArray, KindArray]]) -> tuple[FloatArray, KindA
     return pts, np.concatenate(parts).astype(np.int8)
 
 
+def _island_of(islands: NDArray[np.object_], points: NDArray[np.object_]) -> NDArray[np.int64]:
+    """Index of the island (polygon) each point lies in or nearest to: (M,)."""
+    if len(islands) <= 1 or len(points) == 0:
+        return np.zeros(len(points), dtype=np.int64)
+    dist = shapely.distance(points[:, None], islands[None, :])
+    return np.asarray(np.argmin(dist, axis=1), dtype=np.int64)
+
+
+def _island_order(islands: NDArray[np.object_]) -> list[int]:
+    """Islands in print order: the first, then always the nearest one not yet printed."""
+    n = len(islands)
+    if n <= 1:
+        return [0]
+    centre = shapely.get_coordinates(shapely.point_on_surface(islands))
+    order = [0]
+    left = set(range(1, n))
+    while left:
+        rest = np.fromiter(left, dtype=np.int64)
+        d = np.hypot(*(centre[rest] - centre[order[-1]]).T)
+        nxt = int(rest[np.argmin(d)])
+        order.append(nxt)
+        left.remove(nxt)
+    return order
+
+
 def plan_layers(regions: Sequence[BaseGeometry], settings: PathSettings) -> list[LayerPaths]:
     """The 2-D toolpath of every layer from its region (shapely (Multi)Polygon in XY, mm).
 
-    Per layer: inner walls (innermost first), the outer wall, then solid skin where the layer
-    is within ``top_layers``/``bottom_layers`` of the part's top or bottom, then sparse raster
-    infill at ``infill`` density; rasters alternate 0/90 degrees between layers. At
-    ``infill`` >= 1 the whole interior is solid (SKIN where a skin is due, FILL elsewhere).
+    Per layer and island (nearest island next): inner walls (innermost first), the outer wall,
+    then solid skin where the layer is within ``top_layers``/``bottom_layers`` of the part's top
+    or bottom, then sparse raster infill at ``infill`` density; rasters alternate 0/90 degrees
+    between layers. At ``infill`` >= 1 the whole interior is solid (SKIN where a skin is due,
+    FILL elsewhere).
     """
     w = settings.line_width
     n_layers = len(regions)
@@ -297,15 +326,22 @@ def plan_layers(regions: Sequence[BaseGeometry], settings: PathSettings) -> list
     out: list[LayerPaths] = []
     for k in range(n_layers):
         vertical = k % 2 == 1
-        blocks = [_rings_block(walls[i][k], MoveKind.WALL_INNER, min_len)
-                  for i in range(settings.perimeters - 1, 0, -1)]
-        if settings.perimeters > 0:
-            blocks.append(_rings_block(walls[0][k], MoveKind.WALL_OUTER, min_len))
-        blocks.append(_segments_block(raster_segments(skin_area[k], w, vertical),
-                                      MoveKind.SKIN))
-        if density > 0:
-            blocks.append(_segments_block(raster_segments(fill_area[k], w / density, vertical),
-                                          MoveKind.FILL))
-        xy, kind = _join(blocks)
-        out.append(LayerPaths(k, xy, kind))
+        rings = [_rings(walls[i][k], min_len) for i in range(settings.perimeters)]
+        skin = raster_segments(skin_area[k], w, vertical)
+        fill = (raster_segments(fill_area[k], w / density, vertical) if density > 0
+                else np.zeros((0, 2, 2)))
+        islands = shapely.get_parts(r[k])
+        islands = islands[shapely.get_type_id(islands) == 3]
+        ring_island = [_island_of(islands, shapely.get_point(rg, 0)) for rg in rings]
+        skin_island = _island_of(islands, shapely.points(skin.mean(axis=1)))
+        fill_island = _island_of(islands, shapely.points(fill.mean(axis=1)))
+        blocks: list[tuple[FloatArray, KindArray]] = []
+        for isl in _island_order(islands):
+            for i in range(settings.perimeters - 1, -1, -1):
+                kind = MoveKind.WALL_OUTER if i == 0 else MoveKind.WALL_INNER
+                blocks.append(_rings_block(rings[i][ring_island[i] == isl], kind))
+            blocks.append(_segments_block(skin[skin_island == isl], MoveKind.SKIN))
+            blocks.append(_segments_block(fill[fill_island == isl], MoveKind.FILL))
+        xy, kind_arr = _join(blocks)
+        out.append(LayerPaths(k, xy, kind_arr))
     return out

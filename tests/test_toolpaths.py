@@ -131,3 +131,23 @@ def test_empty_and_tiny_regions_give_empty_layers() -> None:
                          PathSettings(W))
     assert all(lp.empty for lp in layers)
     assert plan_layers([], PathSettings(W)) == []
+
+
+def test_each_island_is_printed_whole_before_the_next() -> None:
+    a = shapely.box(0, 0, 10, 10)
+    b = shapely.box(30, 0, 40, 10)
+    c = shapely.box(60, 0, 70, 10)
+    region = MultiPolygon([a, c, b])  # b is nearer to a than c is
+    lp = plan_layers([region] * 12, PathSettings(W, perimeters=2, infill=0.2))[5]
+    printing = lp.kind != MoveKind.TRAVEL
+    x = lp.xy[1:][printing, 0]
+    island = np.digitize(x, [20, 50])  # 0: a, 1: b, 2: c
+    assert (np.diff(island) >= 0).all()  # a, then b, then c, never back
+    assert set(island.tolist()) == {0, 1, 2}
+    kinds = lp.kind[printing]
+    for i in range(3):
+        k = kinds[island == i]
+        # per island: inner wall, outer wall, then infill
+        first = {kind: np.argmax(k == kind) for kind in (MoveKind.WALL_INNER, MoveKind.WALL_OUTER,
+                                                         MoveKind.FILL)}
+        assert first[MoveKind.WALL_INNER] < first[MoveKind.WALL_OUTER] < first[MoveKind.FILL]
