@@ -32,11 +32,18 @@ FloatArray = NDArray[np.float64]
 BeadModel = Literal["volumetric", "ellipse"]
 
 
+def on_bed(surface: Surface, xy: FloatArray, layer: NDArray[np.int32], offsets: FloatArray,
+           layer_height: float, bed_z: float) -> NDArray[np.bool_]:
+    """Whether layer ``layer[i]`` at ``xy[i]`` ((M, 2) mm) lies on the bed: the layer below
+    has no material there (its mid-surface is under the bed)."""
+    top = surface.height(xy[:, 0], xy[:, 1]) + np.asarray(offsets, dtype=float)[layer]
+    return np.asarray(top - 1.5 * layer_height < bed_z, dtype=bool)
+
+
 def thickness(surface: Surface, xy: FloatArray, layer: NDArray[np.int32], offsets: FloatArray,
               layer_height: float, bed_z: float) -> FloatArray:
     """Local vertical thickness t (mm) of layer ``layer[i]`` at ``xy[i]`` ((M, 2) mm)."""
-    s = surface.height(xy[:, 0], xy[:, 1])
-    top = s + np.asarray(offsets, dtype=float)[layer]
+    top = surface.height(xy[:, 0], xy[:, 1]) + np.asarray(offsets, dtype=float)[layer]
     below_mid = top - 1.5 * layer_height  # mid-surface of the layer below
     return np.where(below_mid < bed_z, top - bed_z, layer_height)
 
@@ -75,10 +82,12 @@ def extrusion(points: FloatArray, kind: NDArray[np.int8], layer: NDArray[np.int3
 
 
 def feed_rates(kind: NDArray[np.int8], layer: NDArray[np.int32], speeds: Speeds,
-               retract_speed: float, vertical: NDArray[np.bool_] | None = None) -> FloatArray:
-    """Feed rate (mm/s) of each move: by kind, the first layer's speed on layer 0 (capped),
-    travel speed for travels, ``retract_speed`` (mm/s of filament) for retractions and the z
-    speed for ``vertical`` moves (lift and descend)."""
+               retract_speed: float, vertical: NDArray[np.bool_] | None = None,
+               bed: NDArray[np.bool_] | None = None) -> FloatArray:
+    """Feed rate (mm/s) of each move: by kind, the first layer's speed (as a cap) on layer 0
+    and on every extrusion that lies on the bed (``bed``: curved layers reach the bed at their
+    edges), travel speed for travels, ``retract_speed`` (mm/s of filament) for retractions and
+    the z speed for ``vertical`` moves (lift and descend)."""
     table = np.full(max(int(MoveKind.UNRETRACT) + 1, 8), speeds.travel)
     table[MoveKind.RETRACT] = retract_speed
     table[MoveKind.UNRETRACT] = retract_speed
@@ -88,7 +97,7 @@ def feed_rates(kind: NDArray[np.int8], layer: NDArray[np.int32], speeds: Speeds,
     table[MoveKind.SKIN] = speeds.skin
     feed = table[kind.astype(np.int64)]
     printing = np.isin(kind, EXTRUDING)
-    first = printing & (layer == 0)
+    first = printing & ((layer == 0) if bed is None else ((layer == 0) | bed))
     feed[first] = np.minimum(feed[first], speeds.first_layer)
     if vertical is not None:
         feed[vertical] = speeds.z

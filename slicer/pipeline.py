@@ -120,7 +120,7 @@ def validate(settings: SliceSettings, profile: Profile) -> float:
 def slice_model(path: str | Path, profile: Profile, settings: SliceSettings,
                 progress: Progress | None = None) -> SliceResult:
     """Slice the mesh file at ``path`` for ``profile`` (SlicerInputError on bad input)."""
-    from .flow import extrusion, feed_rates
+    from .flow import extrusion, feed_rates, on_bed
     from .layers import slice_layers
     from .lift import lift
     from .mesh import load_mesh, place
@@ -185,8 +185,10 @@ def slice_model(path: str | Path, profile: Profile, settings: SliceSettings,
     planned = plan_travels(lifted, e, surface, z_hop=profile.retraction.z_hop,
                            retract_length=profile.retraction.length,
                            z_max=profile.build_volume.z.max)
+    mid = 0.5 * (planned.points[:-1, :2] + planned.points[1:, :2])
+    bed = on_bed(surface, mid, np.maximum(planned.layer, 0), offsets, h, profile.bed_z)
     feed = feed_rates(planned.kind, planned.layer, profile.speeds, profile.retraction.speed,
-                      planned.vertical)
+                      planned.vertical, bed)
     toolpath = Toolpath(planned.points, planned.kind, planned.layer, planned.e, feed, offsets)
     lap("travel")
     report("estimating", 0.75)

@@ -131,6 +131,10 @@ def test_feed_rates_by_kind_and_first_layer() -> None:
     layer = np.array([1, 1, 1, 1, 0], dtype=np.int32)
     f = feed_rates(kind, layer, Speeds(), 35.0, np.array([0, 0, 1, 0, 0], dtype=bool))
     assert f.tolist() == [30.0, 50.0, 10.0, 35.0, 20.0]
+    # on a curved layer, extrusions that lie on the bed get the first layer's speed too
+    bed = np.array([1, 0, 1, 1, 0], dtype=bool)
+    f = feed_rates(kind, layer, Speeds(), 35.0, None, bed)
+    assert f.tolist() == [20.0, 50.0, 120.0, 35.0, 20.0]
 
 
 def test_trapezoidal_times() -> None:
