@@ -121,7 +121,8 @@ def test_slice_refuses_and_force_writes(paper_block: Path, tmp_path: Path) -> No
                    "--layer-height", "0.3")
     assert r.returncode == 0, r.stderr
     head = out.read_text().splitlines()[:60]
-    assert any("forced" in line.lower() or "violation" in line.lower() for line in head)
+    forced = [line for line in head if line.startswith(";camber FORCED:")]
+    assert forced and "collides by" in forced[0], head[:20]
 
 
 def test_auto_surface_reports_the_deviation(tmp_path: Path) -> None:

@@ -314,3 +314,13 @@ def test_report_json(marlin: Profile) -> None:
     assert lines[0].startswith("heater block:") and "worst" in lines[0]
     assert any("collides by" in line for line in lines)
     assert len(rep.violations) < 40  # merged, readable
+
+
+def test_degenerate_toolpaths(marlin: Profile) -> None:
+    one = Toolpath(np.array([[110.0, 110.0, 5.0]]), np.zeros(0, dtype=np.int8),
+                   np.zeros(0, dtype=np.int32), np.zeros(0), np.zeros(0))
+    rep = check_toolpath(one, marlin, Planar())
+    assert rep.ok and rep.summary["moves"] == 0
+    travel_only = make_toolpath([(10.0, 10.0, 5.0), (200.0, 200.0, 5.0)], [MoveKind.TRAVEL],
+                                [0])
+    assert check_toolpath(travel_only, marlin, tilt(40)).ok  # nothing printed, nothing to hit
