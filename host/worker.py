@@ -17,6 +17,7 @@ import concurrent.futures
 import contextlib
 import logging
 import multiprocessing
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -225,6 +226,13 @@ def prepare(kind: str, path: str, out: str, settings: dict[str, Any],
                                       f"{err.__class__.__name__}: {err}")
 
 
+def _lower_priority() -> None:
+    """Runs in the worker process at start: slicing yields the CPU to the daemon's process,
+    whose threads feed the printer (on a 2-core Pi-class machine this matters)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.nice(10)
+
+
 class Worker:
     """Runs :func:`prepare` in a worker process, one job at a time."""
 
@@ -235,7 +243,8 @@ class Worker:
     def _get_pool(self) -> concurrent.futures.ProcessPoolExecutor:
         if self._pool is None:
             self._pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_lower_priority)
         return self._pool
 
     def _discard_pool(self) -> None:
