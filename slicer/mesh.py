@@ -7,6 +7,13 @@ vertices, drops zero-area and duplicate facets, makes the winding consistent and
 point outwards -- and warns about what it could not repair but can still slice (an open or
 non-manifold mesh). Everything it cannot use raises :class:`SlicerInputError` with one short line.
 
+Several closed bodies that overlap or touch are merged into one solid (manifold3d through
+trimesh.boolean), since even-odd slicing would make their overlap a hole; facet pairs on the
+same corners facing each other (a wall between two touching bodies) cancel. A cavity (an
+inward-facing inner shell) is left alone. Known weakness: bodies that touch along faces
+triangulated differently share non-manifold edges and are not merged; planar layers still come
+out right, curved layers crossing such an internal wall may show a sliver or hole along it.
+
 :func:`place` moves the part onto the bed: XY bounding-box centre at the profile's bed centre,
 lowest point at the profile's bed height.
 """
@@ -245,25 +252,31 @@ def _signed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> f
     return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
 
 
+def _bodies(faces: NDArray[np.int64], n: int) -> tuple[int, NDArray[np.int64]]:
+    """Connected bodies: facets joined across manifold edges (two facets), as trimesh's split
+    does. Returns (count, (F,) body label of each facet)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    keys = _edge_keys(faces, n)
+    order = np.argsort(keys)
+    ks = keys[order]
+    start = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
+    uses = np.diff(np.append(start, len(ks)))
+    two = start[uses == 2]
+    pairs = np.stack([order[two] // 3, order[two + 1] // 3], axis=1)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(faces), len(faces)))
+    count, label = connected_components(graph, directed=False)
+    return int(count), np.asarray(label, dtype=np.int64)
+
+
 def _closed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64],
                    warnings: list[str]) -> float:
     """Volume of an open mesh (mm^3): its closed bodies, plus open ones that hole-filling
     closes; a loose open surface (no inside) counts nothing."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     n = len(vertices)
-    keys = _edge_keys(faces, n)
-    _, edge_id, uses = np.unique(keys, return_inverse=True, return_counts=True)
-    edge_id = edge_id.ravel()
-    # bodies: facets joined across manifold edges (two facets), as trimesh's split does
-    manifold = uses[edge_id] == 2
-    face_of = np.repeat(np.arange(len(faces)), 3)[manifold]
-    order = np.argsort(edge_id[manifold], kind="stable")
-    pairs = face_of[order].reshape(-1, 2)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
-                       shape=(len(faces), len(faces)))
-    n_bodies, body = connected_components(graph, directed=False)
+    n_bodies, body = _bodies(faces, n)
     total = 0.0
     ignored = 0
     for b in range(n_bodies):
@@ -282,6 +295,80 @@ def _closed_volume(vertices: NDArray[np.float64], faces: NDArray[np.int64],
     if ignored:
         warnings.append(f"ignored {ignored} facets of open surfaces that enclose no volume")
     return total
+
+
+def _union_bodies(mesh: trimesh.Trimesh, warnings: list[str]) -> trimesh.Trimesh | None:
+    """One solid from closed bodies that touch or overlap (even-odd slicing would cut holes
+    where they overlap, and walls where they touch); None when there is nothing to merge or
+    it cannot be done (a body open or inside out, no boolean engine)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    count, body = _bodies(f, len(v))
+    if count < 2:
+        return None
+    parts = [f[body == b] for b in range(count)]
+    lo = np.array([v[p].reshape(-1, 3).min(axis=0) for p in parts])
+    hi = np.array([v[p].reshape(-1, 3).max(axis=0) for p in parts])
+    overlap = ((lo[:, None] <= hi[None] + MERGE_TOL) & (lo[None] <= hi[:, None] + MERGE_TOL)).all(
+        axis=2)
+    np.fill_diagonal(overlap, False)
+    if not overlap.any():
+        return None
+    solids = []
+    for p in parts:
+        if _edge_counts(p, len(v))[0] or _signed_volume(v, p) <= 0:
+            return None  # an open body or a cavity (an inward shell): leave it to even-odd
+        solid = trimesh.Trimesh(vertices=v, faces=p, process=False)
+        solid.remove_unreferenced_vertices()
+        solids.append(solid)
+    try:
+        merged = trimesh.boolean.union(solids, engine="manifold")
+    except Exception:  # no manifold3d, or it refused the input: slice the bodies as they are
+        warnings.append(f"{count} bodies touch or overlap and could not be merged")
+        return None
+    if not isinstance(merged, trimesh.Trimesh) or not merged.is_watertight or not len(
+            merged.faces):
+        return None
+    warnings.append(f"merged {count} touching or overlapping bodies into one solid")
+    return merged
+
+
+def _drop_duplicates(faces: NDArray[np.int64], n: int,
+                     warnings: list[str]) -> NDArray[np.int64]:
+    """Facets on the same three corners: twins facing the same way are one facet; twins facing
+    opposite ways are an internal wall between two bodies (touching solids) and cancel."""
+    sf = np.sort(faces, axis=1)
+    if n < 2_000_000:  # one int64 key per facet
+        key = (sf[:, 0] * n + sf[:, 1]) * n + sf[:, 2]
+        _, first, group, count = np.unique(key, return_index=True, return_inverse=True,
+                                           return_counts=True)
+    else:
+        _, first, group, count = np.unique(sf, axis=0, return_index=True, return_inverse=True,
+                                           return_counts=True)
+    group = group.ravel()
+    if (count == 1).all():
+        return faces
+    # orientation: rotate each facet so its smallest corner comes first; even if then ascending
+    r = np.argmin(faces, axis=1)
+    rows = np.arange(len(faces))
+    even = faces[rows, (r + 1) % 3] < faces[rows, (r + 2) % 3]
+    net = np.bincount(group, weights=np.where(even, 1.0, -1.0), minlength=len(count))
+    keep = np.zeros(len(faces), dtype=bool)
+    keep[first[count == 1]] = True
+    # of a twin group keep one facet facing the majority's way, none if they cancel
+    multi = np.flatnonzero(count > 1)
+    want_even = net[group] > 0
+    want_odd = net[group] < 0
+    candidate = (count[group] > 1) & ((even & want_even) | (~even & want_odd))
+    chosen = np.unique(group[candidate], return_index=True)[1]
+    keep[np.flatnonzero(candidate)[chosen]] = True
+    n_walls = int((net[multi] == 0).sum())
+    n_dupes = int(len(faces) - keep.sum()) - 2 * n_walls
+    if n_dupes > 0:
+        warnings.append(f"dropped {n_dupes} duplicate facets")
+    if n_walls:
+        warnings.append(f"removed {n_walls} internal walls (facet pairs facing each other)")
+    return faces[np.sort(np.flatnonzero(keep))]
 
 
 def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
@@ -311,15 +398,9 @@ def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
     f = f[keep]
     if len(f) == 0:
         raise SlicerInputError("no usable facets (all have zero area)", shown)
-    # duplicate facets (the same three corners in any order)
-    sf = np.sort(f, axis=1)
-    if n < 2_000_000:  # one int64 key per facet
-        _, first = np.unique((sf[:, 0] * n + sf[:, 1]) * n + sf[:, 2], return_index=True)
-    else:
-        _, first = np.unique(sf, axis=0, return_index=True)
-    if len(first) < len(f):
-        warnings.append(f"dropped {len(f) - len(first)} duplicate facets")
-        f = f[np.sort(first)]
+    f = _drop_duplicates(f, n, warnings)
+    if len(f) == 0:
+        raise SlicerInputError("no usable facets (every facet cancels a twin)", shown)
 
     extent = v.max(axis=0) - v.min(axis=0)
     if (extent < MIN_EXTENT).any():
@@ -353,6 +434,13 @@ def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
             if volume < 0:
                 mesh.invert()
                 volume = -volume
+    if not n_open:
+        merged = _union_bodies(mesh, warnings)
+        if merged is not None:
+            mesh = merged
+            v = np.asarray(mesh.vertices, dtype=np.float64)
+            n_open, n_bad = _edge_counts(np.asarray(mesh.faces, dtype=np.int64), len(v))
+            volume = _signed_volume(v, np.asarray(mesh.faces, dtype=np.int64))
     if n_open or n_bad:
         warnings.append(f"mesh is not watertight ({n_open} open edges, {n_bad} non-manifold "
                         "edges); slicing it anyway")

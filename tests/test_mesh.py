@@ -244,3 +244,41 @@ def test_zero_area_facet_closing_a_t_junction_is_kept(tmp_path: Path) -> None:
     assert "kept 1 zero-area facets that close the mesh" in loaded.warnings
     assert loaded.mesh.is_watertight
     assert loaded.volume == pytest.approx(1000.0)
+
+
+def test_internal_wall_between_twin_facets_cancels(tmp_path: Path) -> None:
+    """Two boxes sharing a face with the same triangulation: the two facing facets of each pair
+    cancel, leaving one closed solid."""
+    a = trimesh.creation.box(bounds=[[0, 0, 0], [10, 10, 10]])
+    tris_a = a.triangles
+    wall = np.abs(tris_a[:, :, 0] - 10).max(axis=1) < 1e-9  # a's facets at x = 10
+    b_tris = tris_a.copy()
+    b_tris[:, :, 0] = 20 - b_tris[:, :, 0]  # mirror in x = 10 ...
+    b_tris = b_tris[:, ::-1]  # ... and turn the facets outwards again
+    assert np.allclose(np.sort(b_tris[wall].reshape(-1, 3), axis=0),
+                       np.sort(tris_a[wall].reshape(-1, 3), axis=0))
+    path = tmp_path / "twins.stl"
+    _write_binary(path, np.concatenate([tris_a, b_tris]))
+    loaded = load_mesh(path)
+    assert "removed 2 internal walls (facet pairs facing each other)" in loaded.warnings
+    assert loaded.mesh.is_watertight
+    assert loaded.volume == pytest.approx(2000.0)
+
+
+def test_overlapping_shells_merge_but_cavities_stay(tmp_path: Path) -> None:
+    a = trimesh.creation.box((10, 10, 10))
+    b = trimesh.creation.box((10, 10, 10))
+    b.apply_translation((5, 5, 5))
+    path = tmp_path / "overlap.stl"
+    trimesh.util.concatenate([a, b]).export(path)
+    loaded = load_mesh(path)
+    assert loaded.volume == pytest.approx(2000.0 - 125.0)
+    assert loaded.mesh.is_watertight
+    outer = trimesh.creation.icosphere(3, 10)
+    inner = trimesh.creation.icosphere(3, 5)
+    inner.invert()
+    hollow = tmp_path / "hollow.stl"
+    trimesh.util.concatenate([outer, inner]).export(hollow)
+    loaded = load_mesh(hollow)
+    assert loaded.warnings == []
+    assert loaded.volume == pytest.approx(outer.volume + inner.volume)  # inner's is negative
