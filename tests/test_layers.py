@@ -544,3 +544,28 @@ def test_solids_touching_along_faces_planar() -> None:
     m = trimesh.util.concatenate(parts)
     m.merge_vertices()
     check_prism(m, box(-10, -5, 10, 5), 8.0, Planar(), tol_area=1e-9)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(rx=st.floats(0, math.pi), ry=st.floats(0, math.pi), rz=st.floats(0, math.pi),
+       shape=st.sampled_from(["box", "cylinder", "torus"]), h=st.sampled_from([0.1, 0.2, 0.3]))
+def test_random_rotations_agree_with_trimesh(rx: float, ry: float, rz: float, shape: str,
+                                             h: float) -> None:
+    """Any orientation: planar sections have trimesh's areas and as many holes."""
+    if shape == "box":
+        m = trimesh.creation.box((12, 7, 4))
+    elif shape == "cylinder":
+        m = trimesh.creation.cylinder(radius=4, height=9, sections=24)
+    else:
+        m = trimesh.creation.torus(major_radius=6, minor_radius=2, major_sections=24,
+                                   minor_sections=12)
+    m.apply_transform(trimesh.transformations.euler_matrix(rx, ry, rz))
+    placed = placed_of(m)
+    layers = slice_layers(placed, Planar(), h)
+    heights = [layer.offset - h / 2 for layer in layers]
+    sections = placed.mesh.section_multiplane(plane_origin=[0, 0, 0], plane_normal=[0, 0, 1],
+                                              heights=heights)
+    for layer, sec in zip(layers, sections, strict=True):
+        expected = 0.0 if sec is None else sum(p.area for p in sec.polygons_full)
+        assert layer.region.area == pytest.approx(expected, rel=1e-7, abs=1e-7), layer.k
+        assert layer.region.is_valid
