@@ -101,9 +101,7 @@ def build_regions(rings: Rings, n_layers: int) -> list[MultiPolygon]:
     idx = np.flatnonzero(use)
     # vectorized construction of all loops at once
     ring_id = np.repeat(np.arange(len(idx)), sizes[idx])
-    sel = np.concatenate([np.arange(rings.starts[r], rings.starts[r + 1]) for r in idx]) \
-        if len(idx) < len(sizes) else np.arange(len(rings.points))
-    xy = rings.points[sel, :2]
+    xy = rings.points[np.repeat(use, sizes), :2]
     loops = shapely.linearrings(xy, indices=ring_id)
     polys = shapely.polygons(loops)
     valid = shapely.is_valid(polys)
