@@ -58,10 +58,14 @@ def test_obj_reads(tmp_path: Path) -> None:
     assert loaded.volume == pytest.approx(trimesh.creation.icosphere(2, 5).volume)
 
 
-def test_3mf_reads_or_says_why(tmp_path: Path) -> None:
-    path = tmp_path / "part.3mf"
-    path.write_bytes(b"PK\x03\x04 not really a zip")
-    _refused(path, ".3mf")
+def test_3mf_reads_and_a_broken_one_says_why(tmp_path: Path) -> None:
+    good = tmp_path / "part.3mf"
+    trimesh.creation.box((10, 20, 5)).export(good)
+    loaded = load_mesh(good)
+    assert loaded.volume == pytest.approx(1000.0) and loaded.warnings == []
+    bad = tmp_path / "bad.3mf"
+    bad.write_bytes(b"PK\x03\x04 not really a zip")
+    _refused(bad, ".3mf")
 
 
 @pytest.mark.parametrize("content, words", [
