@@ -2,7 +2,7 @@
 
 :func:`load_mesh` reads binary or ASCII STL (checked here first, so that a truncated or garbage
 file gets a clear reason) and whatever else trimesh reads (OBJ, PLY, OFF, 3MF when trimesh's
-optional dependencies are there). Units are mm. It repairs what can be repaired -- merges
+optional lxml is there). Units are mm. It repairs what can be repaired -- merges
 vertices, drops zero-area and duplicate facets, makes the winding consistent and the normals
 point outwards -- and warns about what it could not repair but can still slice (an open or
 non-manifold mesh). Everything it cannot use raises :class:`SlicerInputError` with one short line.

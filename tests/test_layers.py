@@ -569,3 +569,25 @@ def test_random_rotations_agree_with_trimesh(rx: float, ry: float, rz: float, sh
         expected = 0.0 if sec is None else sum(p.area for p in sec.polygons_full)
         assert layer.region.area == pytest.approx(expected, rel=1e-7, abs=1e-7), layer.k
         assert layer.region.is_valid
+
+
+def test_papers_block_layers_parallel_its_curved_top() -> None:
+    """The paper's test case: a block 20 mm in x, 30 mm in y, top z = 15 - 0.02 x^2, sliced
+    with S = -0.02 x^2: z - S runs from 0 to exactly 15, so the top layer lies on the top
+    itself, and layer c covers |x| <= sqrt(c / 0.02)."""
+    x = np.linspace(-10, 10, 201)
+    profile = Polygon([(-10, 0), (10, 0), *zip(x[::-1], 15 - 0.02 * x[::-1] ** 2, strict=True)])
+    m = trimesh.creation.extrude_polygon(profile, 30.0)
+    m.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, (1, 0, 0)))
+    assert m.is_watertight and m.volume > 0
+    placed = placed_of(m)
+    surface = Quadratic(-0.02, 0.0, CX, CY)
+    layers = slice_layers(placed, surface, H)
+    assert len(layers) == 75
+    assert layers[-1].offset == pytest.approx(15.0, abs=1e-6)
+    for layer in layers:
+        c = layer.offset - H / 2
+        expected = 30.0 * 2 * min(10.0, math.sqrt(c / 0.02))
+        assert layer.region.area == pytest.approx(expected, rel=2e-3), layer.k
+        (poly,) = layer.region.geoms
+        assert not poly.interiors
