@@ -192,14 +192,24 @@ async def test_print_progress_temps_pause_resume_estop(serve: Callable[..., Serv
         label = str(app.query_one("#hotend-label").render())
         assert "°C" in label and "/" in label  # actual / target
 
-        # Pause reaches the printer: the daemon says paused and the simulator stops executing.
+        # Wait until the part itself is printing (heating done, extruding moves executed).
+        await until(lambda: sum(" E" in c and c.startswith("G1") for c in sim_commands(s)) > 30,
+                    60, "extruding moves in the simulator")
+        # Pause reaches the printer: the daemon says paused and the simulator stops executing
+        # (once the moves already in its planner have run).
         await pilot.press("p")
         await until(lambda: app.status_view.printer_state == "paused", 30, "paused")
         st = await api(s, "GET", "/api/status")
         assert st["printer"]["state"] == "paused"
-        await asyncio.sleep(1.5)  # let moves already in the planner drain
-        n_paused = len(sim_commands(s))
-        await asyncio.sleep(1.5)
+        counts = [len(sim_commands(s))]
+
+        def settled() -> bool:
+            counts.append(len(sim_commands(s)))
+            return len(counts) >= 6 and counts[-1] == counts[-6]  # unchanged for 1 s
+
+        await until(settled, 15, "the simulator to stop executing")
+        n_paused = counts[-1]
+        await asyncio.sleep(2.0)
         assert len(sim_commands(s)) == n_paused, "the simulator kept executing while paused"
 
         await pilot.press("r")

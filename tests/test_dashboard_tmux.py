@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import time
+import urllib.request
 from pathlib import Path
 
 import pytest
@@ -39,6 +40,22 @@ def wait_for(session: str, pattern: str, timeout: float) -> str:
     pytest.fail(f"{pattern!r} never showed in the terminal:\n{text}")
 
 
+def wait_all(session: str, words: tuple[str, ...], patterns: tuple[str, ...],
+             timeout: float) -> str:
+    """Capture until every word and pattern shows (a frame can be caught half drawn)."""
+    deadline = time.monotonic() + timeout
+    missing: list[str] = []
+    text = ""
+    while time.monotonic() < deadline:
+        text = capture(session)
+        missing = [w for w in words if w not in text]
+        missing += [p for p in patterns if not re.search(p, text)]
+        if not missing:
+            return text
+        time.sleep(0.3)
+    pytest.fail(f"{missing} never showed in the terminal:\n{text}")
+
+
 def test_demo_in_tmux_is_readable_at_80x24_and_160x48(tmp_path: Path) -> None:
     """`camber demo` at 80x24, and a second `camber dashboard` on the same daemon at 160x48.
     Commands run under `env -u COLUMNS -u LINES`: pytest exports COLUMNS/LINES, which would
@@ -54,35 +71,39 @@ def test_demo_in_tmux_is_readable_at_80x24_and_160x48(tmp_path: Path) -> None:
            f"--time-scale 0.2 --dir {runs}; echo $? > {marker}; sleep 60")
     tmux("-f", "/dev/null", "new-session", "-d", "-s", small_s, "-x", "80", "-y", "24", cmd)
     try:
-        small = wait_for(small_s, r"layer \d+ of \d+  top", 60)
+        small = wait_all(small_s, (*PANELS, *KEYS_SHOWN, "connected", "printing", "Hotend", "Bed",
+                                   "°C", "camber-demo-dome.stl", "elapsed", "left", "filament"),
+                         (r"layer \d+ of \d+  top",  # the preview's caption
+                          r"\d+%",  # the progress bar's percentage
+                          r"[\u2801-\u28ff]"),  # the braille layer preview
+                         90)
         (tmp_path / "capture-80x24.txt").write_text(small)
         lines = small.splitlines()
         assert len(lines) <= 24 and all(len(line) <= 80 for line in lines)
-        for word in (*PANELS, *KEYS_SHOWN, "connected", "printing", "Hotend", "Bed", "°C",
-                     "camber-demo-dome.stl", "elapsed", "left", "filament"):
-            assert word in small, f"{word!r} missing at 80x24:\n{small}"
-        assert re.search(r"\d+%", small)  # the progress bar's percentage
-        assert re.search(r"[\u2801-\u28ff]", small)  # the braille layer preview is drawn
 
         # A second dashboard on the same daemon, in a big terminal.
         port = re.search(r"127\.0\.0\.1:(\d+)", small)
         assert port, small
         key = re.search(r"key: (\S+)", next(runs.glob("*/camber.yaml")).read_text())
         assert key
-        dash = (f"env -u COLUMNS -u LINES {sys.executable} -m camber.host.cli dashboard --url http://127.0.0.1:"
-                f"{port.group(1)} --key {key.group(1)}; echo $? > {big_marker}; sleep 60")
+        dash = (f"env -u COLUMNS -u LINES {sys.executable} -m camber.host.cli dashboard "
+                f"--url http://127.0.0.1:{port.group(1)} --key {key.group(1)}; "
+                f"echo $? > {big_marker}; sleep 60")
         tmux("new-session", "-d", "-s", big_s, "-x", "160", "-y", "48", dash)
-        big = wait_for(big_s, r"layer \d+ of \d+  top", 30)
+        big = wait_all(big_s, (*PANELS, *KEYS_SHOWN, "127.0.0.1:", "side (x-z", "printing"),
+                       (r"layer \d+ of \d+  top",), 60)
         (tmp_path / "capture-160x48.txt").write_text(big)
         assert max(len(line) for line in big.splitlines()) >= 150, big  # it uses the width
-        for word in (*PANELS, *KEYS_SHOWN, "127.0.0.1:", "side (x-z", "printing"):
-            assert word in big, f"{word!r} missing at 160x48:\n{big}"
         tmux("send-keys", "-t", big_s, "q")
         _wait_file(big_marker, 20)
         assert big_marker.read_text().strip() == "0"
-        # Closing that dashboard did not stop the print: the demo's dashboard still shows it.
+        # Closing that dashboard did not stop or pause the print.
         time.sleep(1.0)
-        assert "printing" in capture(small_s)
+        req = urllib.request.Request(f"http://127.0.0.1:{port.group(1)}/api/jobs",
+                                     headers={"X-Api-Key": key.group(1)})
+        with urllib.request.urlopen(req, timeout=10) as resp:
+            jobs = json.loads(resp.read())["jobs"]
+        assert [j["state"] for j in jobs] in (["printing"], ["done"]), jobs
 
         tmux("send-keys", "-t", small_s, "q")
         _wait_file(marker, 40)
