@@ -69,7 +69,7 @@ def _pairs(lo: FloatArray, hi: FloatArray, planes: FloatArray) -> tuple[IntArray
 
 
 def _edge_points(vertices: FloatArray, w: FloatArray, edges: IntArray, p: FloatArray,
-                 surface: Surface | None, iterations: int = 6,
+                 surface: Surface | None, iterations: int = 40,
                  residual: float = 1e-10) -> FloatArray:
     """Where each edge meets its plane: (n, 3) points.
 
