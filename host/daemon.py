@@ -174,8 +174,11 @@ def start_simulator(cfg: DaemonConfig, data: Path, protocol: str) -> Simulator:
     if p.sim_faults:
         cmd += ["--faults", p.sim_faults]
     err = (data / "sim.stderr").open("w", encoding="utf-8")
+    # Its own process group: a Ctrl-C in the terminal reaches the daemon only, which pauses
+    # the job cleanly and then stops the simulator. PR_SET_PDEATHSIG covers a killed daemon
+    # (it fires when the thread that started the child ends: call this from the main thread).
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
-                            text=True, preexec_fn=_die_with_parent)
+                            text=True, preexec_fn=_die_with_parent, process_group=0)
     err.close()
     assert proc.stdout is not None
     first = proc.stdout.readline().strip()
@@ -690,11 +693,12 @@ class Daemon:
         self.api_url = f"http://{shown_host}:{real_port}"
         tasks: list[asyncio.Task[None]] = []
         try:
-            await asyncio.to_thread(self._make_printer)
+            self._make_printer()  # in the main thread: see start_simulator
             info = {"pid": os.getpid(), "api": self.api_url, "started": self.started,
                     "inbox": str(self.inbox_dir), "printer": self.cfg.printer.port}
             (self.data / INFO_NAME).write_text(json.dumps(info), encoding="utf-8")
-            sim = f" sim_log={self.sim.log_path}" if self.sim else ""
+            sim = (f" sim_log={self.sim.log_path} sim_pid={self.sim.proc.pid}" if self.sim
+                   else "")
             print(f"camber serve: api={self.api_url} key={self.api_key} "
                   f"inbox={self.inbox_dir} data={self.data} "
                   f"printer={self.printer.port if self.printer else '-'}{sim} pid={os.getpid()}",

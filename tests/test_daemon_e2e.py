@@ -483,3 +483,34 @@ def test_serve_refuses_bad_flags(tmp_path: Path) -> None:
         r = run("--printer", str(tmp_path / "none"), "--api", f"127.0.0.1:{port}")
     assert r.returncode == 2 and "cannot listen" in r.stderr, r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("error: api.listen: cannot listen")
+
+
+def _gone(pid: int, timeout: float = 15.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        try:
+            with open(f"/proc/{pid}/stat") as f:  # a zombie until init reaps it
+                if f.read().split(") ", 1)[1].startswith("Z"):
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.parametrize("how", [signal.SIGINT, signal.SIGKILL])
+def test_own_simulator_ends_with_the_daemon(tmp_path: Path, serve_factory: Any,
+                                            how: signal.Signals) -> None:
+    """`--printer sim`: the simulator the daemon started ends with it, on Ctrl-C (SIGINT, a
+    clean stop) and even on SIGKILL."""
+    d = serve_factory("--printer", "sim", config=FAST_INBOX)
+    sim_pid = int(d.fields["sim_pid"])
+    assert not _gone(sim_pid, timeout=0.1)
+    d.proc.send_signal(how)
+    code = d.proc.wait(30)
+    assert code == (0 if how == signal.SIGINT else -signal.SIGKILL)
+    assert _gone(sim_pid)
