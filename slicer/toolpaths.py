@@ -23,8 +23,9 @@ from .toolpath import MoveKind
 FloatArray = NDArray[np.float64]
 KindArray = NDArray[np.int8]
 
-#: Regions are simplified to within this before offsetting (mm): far below a line width.
-SIMPLIFY_TOL = 0.005
+#: Regions are simplified to within this before offsetting (mm): far below a line width
+#: (Cura's meshfix_maximum_deviation is 0.025 mm). Fewer, longer moves on round outlines.
+SIMPLIFY_TOL = 0.02
 #: Outlines are simplified to within this (mm) to decide where skins go.
 MASK_SIMPLIFY_TOL = 0.05
 
