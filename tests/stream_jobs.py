@@ -38,53 +38,68 @@ def write_job(path: Path, n_moves: int, seed: int = 0, header: bool = True,
     return cmds
 
 
-def _near(a: str, b: str) -> bool:
-    return len(a) == len(b) and sum(x != y for x, y in zip(a, b, strict=True)) <= 2
-
-
 def _status_like(c: str) -> bool:
     head = c.split(" ", 1)[0].upper()
-    return head in STATUS or any(_near(c[:4], s) for s in ("M105", "M114"))
+    return head in STATUS or (len(c) <= 6 and sum(x != y for x, y in zip(c, "M105", strict=False))
+                              + abs(len(c) - 4) <= 1)
 
 
 @dataclass
 class Delivery:
-    """How an executed command list matches a job. `complete`: every job command ran in order
-    (with the exceptions counted below); `doubled`: a job command ran twice in a row (a line
-    whose N was damaged runs unchecked, then is resent); `damaged`: a job command ran with
-    changed bytes (two flips that cancel in the XOR checksum, or an unchecked damaged line);
-    `host`: status queries and messages the host added (damaged ones included); `unexplained`:
-    anything else (must be empty)."""
+    """How the executed commands match a job (every job command is unique text).
+
+    `complete`: every job command ran, in order, or a damaged copy of it ran in its place;
+    `reordered`: job commands that ran before an earlier one (must be 0); `doubled`: a job
+    command that ran twice (a line whose N was damaged ran unchecked, then was resent);
+    `damaged`: job commands that only ran with changed bytes (flips the XOR checksum cannot see,
+    or a damaged N run unchecked); `garbage`: other commands the firmware ran unchecked
+    (damaged N, tails of lines cut by an RX flush); `host`: status queries the host added;
+    `lost`: job commands that never ran in any form (must be empty)."""
 
     complete: bool = False
     matched: int = 0
+    reordered: int = 0
     doubled: int = 0
     damaged: int = 0
+    garbage: int = 0
     host: int = 0
-    unexplained: list[tuple[int, str]] = field(default_factory=list)
-    missing_from: int | None = None
+    lost: list[int] = field(default_factory=list)
 
 
 def check_delivery(job: list[str], executed: list[str]) -> Delivery:
-    """Walk the executed commands against the job's."""
+    """Compare what ran with the job."""
+    index = {c: k for k, c in enumerate(job)}
     d = Delivery()
-    j = 0
-    for i, c in enumerate(executed):
-        if j < len(job) and c == job[j]:
-            j += 1
-            d.matched += 1
-        elif j > 0 and c == job[j - 1]:
+    seen = [False] * len(job)
+    other_after: set[int] = set()  # job index k such that a non-job command ran right after k
+    last = -1
+    for c in executed:
+        k = index.get(c)
+        if k is None:
+            if _status_like(c):
+                d.host += 1
+            else:
+                d.garbage += 1
+                other_after.add(last)
+            continue
+        if seen[k]:
             d.doubled += 1
-        elif _status_like(c):
-            d.host += 1
-        elif j < len(job) and _near(c, job[j]):
-            d.damaged += 1
-            j += 1
-        elif j > 0 and _near(c, job[j - 1]):
-            d.damaged += 1   # a damaged copy of a line that ran (unchecked), then resent
+        elif k < last:
+            d.reordered += 1
         else:
-            d.unexplained.append((i, c))
-    d.complete = j == len(job)
-    if not d.complete:
-        d.missing_from = j
+            d.matched += 1
+        seen[k] = True
+        last = max(last, k)
+    for k, ok in enumerate(seen):
+        if ok:
+            continue
+        prev = k - 1
+        while prev >= 0 and not seen[prev]:
+            prev -= 1
+        if prev in other_after:
+            d.damaged += 1
+        else:
+            d.lost.append(k)
+    d.garbage -= d.damaged
+    d.complete = not d.lost and d.reordered == 0
     return d
