@@ -164,11 +164,30 @@ def test_paper_block_layers_parallel_the_top_without_stair_steps(parts: dict[str
     assert np.abs(dev).max() <= 0.1 + 1e-6  # within half a layer: no stair steps
     # and it spans the whole block: from wall to wall in x
     assert x.min() < -9.5 and x.max() > 9.5
-    # planar slicing of the same block leaves stair steps of up to a layer on the top
-    flat = sliced(parts, "block", "planar")
-    pts_f, layer_f = _extrusion_ends(flat)
-    lay_top = {int(k): pts_f[layer_f == k, 2].max() for k in np.unique(layer_f)}
-    assert len(lay_top) > 70
+    # stair steps: how far the true top stands above the highest printed point, in thin x bins
+    def staircase(res: SliceResult) -> float:
+        t = res.toolpath
+        ext = np.flatnonzero(t.extruding)
+        a, b = t.points[ext], t.points[ext + 1]
+        n = np.maximum(np.ceil(np.hypot(*(b - a)[:, :2].T) / 0.05), 1).astype(int)
+        src = np.repeat(np.arange(len(ext)), n)
+        f = (np.arange(len(src)) - np.repeat(np.cumsum(n) - n, n)) / n[src]
+        p = a[src] + f[:, None] * (b - a)[src]
+        xs = p[:, 0] - res.placed.centre_xy[0]
+        inner = np.abs(xs) < 9.0  # away from the walls
+        xs, zs = xs[inner], p[inner, 2]
+        bins = np.floor(xs / 0.1).astype(int)
+        order = np.lexsort((zs, bins))
+        last = np.r_[bins[order][1:] != bins[order][:-1], True]
+        top_z = zs[order][last]
+        top_x = (bins[order][last] + 0.5) * 0.1
+        gap = 15.0 - 0.02 * top_x**2 - top_z
+        return float(np.ptp(gap))  # how much the gap under the true top varies: the steps
+
+    curved_steps = staircase(r)
+    flat_steps = staircase(sliced(parts, "block", "planar"))
+    assert curved_steps < 0.03  # the top layer parallels the top: a constant gap
+    assert flat_steps > 0.15  # planar layers leave steps of about a layer height
     # the surface's slope tells the max slope in stats
     assert 20.0 < r.stats["max_slope_deg"] < 23.0
     assert tp.layer_offsets[top_k] + 0.0 == pytest.approx(15.0, abs=0.2)
