@@ -539,6 +539,13 @@ class Daemon:
                     self.store.update(self._printing.id, **fields)
         if kind == "state":
             self._wake_print.set()
+            job = self._printing
+            new = data.get("state")
+            if job is not None and new in ("paused", "printing"):
+                with contextlib.suppress(JobStoreError):
+                    current = self.store.get(job.id)
+                    if current.state in ("printing", "paused") and current.state != new:
+                        self._set(current, str(new), "paused" if new == "paused" else "resumed")
 
     # --- the printer link --------------------------------------------------------------------
     async def _connect_once(self, fresh: bool = False) -> bool:

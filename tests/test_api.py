@@ -198,6 +198,7 @@ async def test_websocket_console_start_pause_resume(daemon: Serve) -> None:
             await asyncio.sleep(1.0)
             _, status = daemon.request("GET", "/api/status")
             assert status["printer"]["state"] == "paused"
+            assert status["job"]["id"] == job_id and status["job"]["state"] == "paused"
             assert len(sim.commands()) - n_paused < 40  # no more job lines once drained
             async with http.post(f"{daemon.url}/api/printer/resume", headers=hdr) as r:
                 assert r.status == 200
@@ -206,6 +207,9 @@ async def test_websocket_console_start_pause_resume(daemon: Serve) -> None:
                 in ("done", "failed") for e in es), timeout=60)
             final = [e for e in done if e["type"] == "job" and e["data"]["id"] == job_id][-1]
             assert final["data"]["state"] == "done", final
+            _, full = daemon.request("GET", f"/api/jobs/{job_id}")
+            assert [h["state"] for h in full["history"]] == [
+                "queued", "slicing", "ready", "printing", "paused", "printing", "done"]
 
 
 def test_cancel_printing_job_and_emergency_stop(daemon: Serve) -> None:
