@@ -282,7 +282,11 @@ def gcode_bytes(result: SliceResult, forced: bool = False) -> bytes:
 def write_gcode(result: SliceResult, out: str | Path, forced: bool = False) -> None:
     """Write the G-code of ``result`` to ``out``; ``forced`` notes ignored violations."""
     data = gcode_bytes(result, forced)
+    target = Path(out)
+    part = target.with_name(target.name + ".part")
     try:
-        Path(out).write_bytes(data)
+        part.write_bytes(data)  # then renamed: a reader never sees half a file
+        part.replace(target)
     except OSError as err:
+        part.unlink(missing_ok=True)
         raise SlicerInputError(f"cannot write: {err.strerror or err}", str(out)) from None
