@@ -9,6 +9,7 @@ Units: mm, mm/s, s.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from collections.abc import Callable
@@ -288,5 +289,6 @@ def write_gcode(result: SliceResult, out: str | Path, forced: bool = False) -> N
         part.write_bytes(data)  # then renamed: a reader never sees half a file
         part.replace(target)
     except OSError as err:
-        part.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            part.unlink(missing_ok=True)
         raise SlicerInputError(f"cannot write: {err.strerror or err}", str(out)) from None
