@@ -1,7 +1,8 @@
 """`--surface auto`: choose the quadratic slicing surface for a part.
 
-1. Fit S = A (x - x0)^2 + B (y - y0)^2 (+ a constant) to the part's upward-facing facets by
-   area-weighted least squares (linear in A, B, -2 A x0, -2 B y0 and the constant).
+1. Fit S = A (x - x0)^2 + B (y - y0)^2 (+ a constant) to the part's top (its upward-facing
+   facets as seen from above, :func:`top_surface`) by area-weighted least squares (linear in
+   A, B, -2 A x0, -2 B y0 and the constant).
 2. Scale the curvature (A, B) down by the smallest amount for which the head clears: the
    closed-form bound of :func:`camber.slicer.clearance.closed_form_bound` (surface slope at
    every point of the part's footprint against the head's underside; the total rise of the
@@ -31,28 +32,54 @@ FloatArray = NDArray[np.float64]
 
 #: Facets whose normal is within this angle of vertical (degrees) make up the "top".
 TOP_MAX_ANGLE_DEG = 70.0
-#: Barycentric sample pattern within each top facet (for the deviation).
-_BARY = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6],
-                  [1 / 6, 1 / 6, 2 / 3]])
 
 
-def top_facets(vertices: FloatArray, faces: NDArray[np.int64],
-               max_angle_deg: float = TOP_MAX_ANGLE_DEG) -> tuple[FloatArray, FloatArray]:
-    """Sample points of the upward-facing facets and their area weights.
+def top_surface(vertices: FloatArray, faces: NDArray[np.int64],
+                max_angle_deg: float = TOP_MAX_ANGLE_DEG,
+                max_samples: int = 300_000) -> tuple[FloatArray, FloatArray]:
+    """Sample points of the part's top surface and the XY area each stands for.
+
+    Every facet is sampled (at random, uniformly, in proportion to its area projected on XY);
+    the highest sample in a cell of the view (about a dozen samples of a facet across it) is
+    what a view from above sees. The top is the
+    samples of upward-facing facets (normal within `max_angle_deg` of +z) that lie at that
+    height (within what the slope allows across a cell): the tops of raised letters on a side
+    face, or any upward face with material above it, are not the top.
 
     Returns:
-        (P, 3) sample points (mm) and (P,) weights (mm^2), 4 samples per facet whose normal is
-        within `max_angle_deg` of +z.
+        (P, 3) sample points (mm) and (P,) weights: XY area (mm^2) per sample.
     """
     tri = vertices[faces]  # (F, 3, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area2 = np.linalg.norm(n, axis=1)
+    a_xy = 0.5 * np.abs(n[:, 2])
     nz = np.divide(n[:, 2], area2, out=np.zeros(len(n)), where=area2 > 0)
-    up = nz >= math.cos(math.radians(max_angle_deg))
-    tri, area = tri[up], 0.5 * area2[up]
-    pts = np.einsum("sk,fkd->fsd", _BARY, tri).reshape(-1, 3)
-    w = np.repeat(area / len(_BARY), len(_BARY))
-    return pts, w
+    lo = vertices[:, :2].min(axis=0)
+    span = np.maximum(vertices[:, :2].max(axis=0) - lo, 1e-6)
+    total_xy = float(a_xy.sum())
+    if not total_xy > 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    cell = max(math.sqrt(2.0 * total_xy / max_samples), 0.1, float(span.max()) / 4000)
+    m = np.where(a_xy > 0, np.maximum(np.ceil(2.0 * a_xy / (cell * cell)), 1), 0)
+    m = m.astype(np.int64)
+    owner = np.repeat(np.arange(len(tri)), m)
+    rng = np.random.default_rng(0)
+    u, v = rng.random(owner.size), rng.random(owner.size)
+    fold = u + v > 1.0
+    u, v = np.where(fold, 1.0 - u, u), np.where(fold, 1.0 - v, v)
+    t = tri[owner]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    view = 2.5 * cell  # the view's cells: about 12 samples of each facet over a cell
+    nx, ny = int(span[0] / view) + 2, int(span[1] / view) + 2
+    ij = np.floor((pts[:, :2] - lo) / view).astype(np.int64)
+    flat = ij[:, 0] * ny + ij[:, 1]
+    top = np.full(nx * ny, -np.inf)
+    np.maximum.at(top, flat, pts[:, 2])
+    slack = view * math.sqrt(2.0) * math.tan(math.radians(max_angle_deg)) + 1e-3
+    up = nz[owner] >= math.cos(math.radians(max_angle_deg))
+    seen = up & (pts[:, 2] >= top[flat] - slack)
+    weights = (a_xy / np.maximum(m, 1))[owner]
+    return pts[seen], weights[seen]
 
 
 def fit_quadratic(pts: FloatArray, w: FloatArray, centre: FloatArray,
@@ -156,7 +183,8 @@ def auto_surface(placed: PlacedMesh, profile: Profile, layer_height: float,
 
     Returns:
         The surface (a :class:`Quadratic`, or :class:`Planar` when the part has no usable
-        top) and a dict: ``spec`` (the `--surface` text, x0/y0 relative to the part's
+        top or the flattened fit follows it no better than planar layers: ``reason`` says
+        so) and a dict: ``spec`` (the `--surface` text, x0/y0 relative to the part's
         centre), ``fitted`` (A, B, x0, y0 before flattening, rms_mm), ``scale`` (the factor
         applied to A and B), ``top_deviation`` and ``planar_top_deviation`` (see
         :func:`top_deviation`), ``factor`` (planar's stair-step error over auto's: the ratio of
@@ -166,7 +194,7 @@ def auto_surface(placed: PlacedMesh, profile: Profile, layer_height: float,
     faces = np.asarray(placed.faces, dtype=np.int64)
     centre = np.asarray(placed.centre_xy, dtype=float)
     lo, hi = verts[:, :2].min(axis=0), verts[:, :2].max(axis=0)
-    pts, w = top_facets(verts, faces)
+    pts, w = top_surface(verts, faces)
     planar: Surface = Planar()
     if len(pts) == 0 or not w.sum() > 0:
         return planar, {"spec": "planar", "reason": "no upward-facing facets"}
@@ -196,9 +224,12 @@ def auto_surface(placed: PlacedMesh, profile: Profile, layer_height: float,
         return top_deviation(pts, w, sheared, s, layer_height)
 
     d_auto, d_planar = dev(surface), dev(planar)
+    better = d_auto["best_phase_rms_mm"] < d_planar["best_phase_rms_mm"]
+    if not better:  # a curved surface that does not follow the top better is no use
+        surface, d_auto = planar, d_planar
     rel_x0, rel_y0 = chosen.x0 - centre[0], chosen.y0 - centre[1]
     spec = (f"quadratic:A={chosen.A:.6g},B={chosen.B:.6g},x0={rel_x0:.4g},y0={rel_y0:.4g}"
-            if scale > 0 else "planar")
+            if scale > 0 and better else "planar")
     info: dict[str, Any] = {
         "spec": spec,
         "fitted": {"A": fitted.A, "B": fitted.B, "x0": fitted.x0 - centre[0],
@@ -212,4 +243,8 @@ def auto_surface(placed: PlacedMesh, profile: Profile, layer_height: float,
         "factor": d_planar["best_phase_rms_mm"] / max(d_auto["best_phase_rms_mm"], 1e-6),
         "steps_factor": d_planar["steps"] / max(d_auto["steps"], 1e-6),
     }
+    if not better:
+        info["factor"] = info["steps_factor"] = 1.0
+        info["reason"] = ("the fitted surface, flattened for the head, follows the top no "
+                          "better than planar layers")
     return surface, info

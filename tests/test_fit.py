@@ -130,3 +130,28 @@ def test_flat_top_stays_flat(tmp_path: Path) -> None:
     assert isinstance(surf, Planar | Quadratic)
     assert abs(info["fitted"]["A"]) < 1e-9 and abs(info["fitted"]["B"]) < 1e-9
     assert info["top_deviation"]["best_phase_rms_mm"] < 1e-6
+
+
+def test_hidden_upward_faces_are_not_the_top(tmp_path: Path) -> None:
+    """A flat-topped box with a closed cavity off centre: the cavity's floor faces up but lies
+    under the lid, so it is not the top; the top is flat and auto keeps planar layers."""
+    outer = trimesh.creation.box(extents=[20, 20, 20])
+    cavity = trimesh.creation.box(extents=[6, 16, 12])
+    cavity.apply_translation([-5.0, 0.0, 0.0])
+    cavity.invert()
+    part = trimesh.util.concatenate([outer, cavity])
+    placed, prof = placed_from(part, tmp_path, "cavity")
+    surf, info = auto_surface(placed, prof, 0.2)
+    assert abs(info["fitted"]["A"]) < 1e-6 and abs(info["fitted"]["B"]) < 1e-6
+    assert isinstance(surf, Planar) and info["spec"] == "planar" and info.get("reason")
+
+
+def test_curved_fit_no_better_than_planar_falls_back(tmp_path: Path) -> None:
+    """A top of two flat terraces: a quadratic cannot follow it better than planar layers."""
+    def top(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.where(x < 0, 10.0, 14.0) + 0.0 * y
+
+    placed, prof = placed_from(heightfield_solid(top, 20, 20, 40, 21), tmp_path, "terrace")
+    surf, info = auto_surface(placed, prof, 0.2)
+    assert isinstance(surf, Planar) and info["spec"] == "planar"
+    assert info["factor"] == pytest.approx(1.0)

@@ -79,9 +79,13 @@ def run(args: argparse.Namespace) -> int:
 def _print_auto(info: dict[str, Any]) -> None:
     """The chosen surface and its top-layer deviation against planar slicing."""
     fitted = info.get("fitted", {})
-    print(f"auto surface: {info.get('spec')} (fitted A={fitted.get('A', 0):.5g}, "
-          f"B={fitted.get('B', 0):.5g}, rms {fitted.get('rms_mm', 0):.3f} mm; curvature "
-          f"scaled by {info.get('scale', 1):.3f} for the head)")
+    fit = (f"fitted A={fitted.get('A', 0):.5g}, B={fitted.get('B', 0):.5g}, rms "
+           f"{fitted.get('rms_mm', 0):.3f} mm")
+    if info.get("reason"):
+        print(f"auto surface: planar ({fit}: {info['reason']})")
+        return
+    print(f"auto surface: {info.get('spec')} ({fit}; curvature scaled by "
+          f"{info.get('scale', 1):.3f} for the head)")
     auto, planar = info.get("top_deviation"), info.get("planar_top_deviation")
     if auto and planar:
         print(f"top layer vs true top: stair-step error {auto['best_phase_rms_mm']:.4f} mm rms "
