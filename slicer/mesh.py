@@ -306,11 +306,14 @@ def _union_bodies(mesh: trimesh.Trimesh, warnings: list[str]) -> trimesh.Trimesh
     count, body = _bodies(f, len(v))
     if count < 2:
         return None
-    parts = [f[body == b] for b in range(count)]
-    lo = np.array([v[p].reshape(-1, 3).min(axis=0) for p in parts])
-    hi = np.array([v[p].reshape(-1, 3).max(axis=0) for p in parts])
-    overlap = ((lo[:, None] <= hi[None] + MERGE_TOL) & (lo[None] <= hi[:, None] + MERGE_TOL)).all(
-        axis=2)
+    order = np.argsort(body, kind="stable")
+    cuts = np.flatnonzero(np.diff(body[order])) + 1
+    parts = np.split(f[order], cuts)
+    corners = v[f[order]].reshape(-1, 9)
+    lo = np.minimum.reduceat(corners.reshape(-1, 3, 3).min(axis=1), np.append(0, cuts))
+    hi = np.maximum.reduceat(corners.reshape(-1, 3, 3).max(axis=1), np.append(0, cuts))
+    overlap = np.asarray(((lo[:, None] <= hi[None] + MERGE_TOL)
+                          & (lo[None] <= hi[:, None] + MERGE_TOL)).all(axis=2))
     np.fill_diagonal(overlap, False)
     if not overlap.any():
         return None
