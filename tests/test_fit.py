@@ -139,7 +139,8 @@ def test_hidden_upward_faces_are_not_the_top(tmp_path: Path) -> None:
     cavity = trimesh.creation.box(extents=[6, 16, 12])
     cavity.apply_translation([-5.0, 0.0, 0.0])
     cavity.invert()
-    part = trimesh.util.concatenate([outer, cavity])
+    part = trimesh.Trimesh(np.vstack([outer.vertices, cavity.vertices]),
+                           np.vstack([outer.faces, cavity.faces + len(outer.vertices)]))
     placed, prof = placed_from(part, tmp_path, "cavity")
     surf, info = auto_surface(placed, prof, 0.2)
     assert abs(info["fitted"]["A"]) < 1e-6 and abs(info["fitted"]["B"]) < 1e-6
