@@ -528,11 +528,18 @@ class MarlinStreamer:
                                       4.0 if self.resync is not None else 32.0)
             self.window.remove(mine[0])
             self._count("lost_replies")
+            if self.job is not None and mine[0].n is not None and mine[0].n == self.job.fence:
+                self.job.fence = None
         elif now - self.last_rx <= delay and self.resync is None:
             return
         self._count("timeouts")
         self._lossy_until = now + 5.0
+        n = self.next_n
         self._send_probe(now, after_resync=self.resync is not None)
+        job = self.job
+        if job is not None and job.fence is None and self.next_n == n + 1 and job.final is None \
+                and (job.cancelling or (job.exhausted and job.pending is None)):
+            job.fence = n  # the numbered probe closes the job as well
 
     def _long_allowance(self, e: Entry) -> float:
         if e.code == "G4":

@@ -50,6 +50,7 @@ def _gcode_for(path: Path, profile: Any, workdir: Path) -> Path:
 
 def _run(args: argparse.Namespace) -> int:
     from .. import profiles
+    from ..jobfile import scan
     from ..printer import Printer, PrinterEvent
 
     profile = profiles.load(args.profile)
@@ -59,6 +60,7 @@ def _run(args: argparse.Namespace) -> int:
     tty = sys.stderr.isatty()
     with tempfile.TemporaryDirectory(prefix="camber-print-") as tmp:
         gcode = _gcode_for(path, profile, Path(tmp))
+        scan(gcode)  # bad input fails here, before the port is opened
         bar: Any = None
         task: Any = None
         if tty:
