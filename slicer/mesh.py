@@ -309,9 +309,9 @@ def _union_bodies(mesh: trimesh.Trimesh, warnings: list[str]) -> trimesh.Trimesh
     order = np.argsort(body, kind="stable")
     cuts = np.flatnonzero(np.diff(body[order])) + 1
     parts = np.split(f[order], cuts)
-    corners = v[f[order]].reshape(-1, 9)
-    lo = np.minimum.reduceat(corners.reshape(-1, 3, 3).min(axis=1), np.append(0, cuts))
-    hi = np.maximum.reduceat(corners.reshape(-1, 3, 3).max(axis=1), np.append(0, cuts))
+    tri = v[f[order]]  # (F, 3, 3), grouped by body
+    lo = np.minimum.reduceat(tri.min(axis=1), np.append(0, cuts))  # (bodies, 3)
+    hi = np.maximum.reduceat(tri.max(axis=1), np.append(0, cuts))
     overlap = np.asarray(((lo[:, None] <= hi[None] + MERGE_TOL)
                           & (lo[None] <= hi[:, None] + MERGE_TOL)).all(axis=2))
     np.fill_diagonal(overlap, False)
