@@ -4,6 +4,7 @@ captured with capture-pane and checked for what must be readable; `q` quits."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -20,9 +21,19 @@ KEYS_SHOWN = ("Pause", "Resume", "Cancel", "E-stop", "Connect", "Next", "Console
 PANELS = ("Temperatures", "Job", "Layer preview", "Queue", "Events")
 
 
+SOCKET = f"camber-test-{os.getpid()}"  # our own tmux server, never anyone else's
+
+
 def tmux(*args: str) -> str:
-    return subprocess.run(["tmux", *args], capture_output=True, text=True, check=True,
-                          timeout=20).stdout
+    """Run a tmux command on this test run's own server (retried once: a server that just
+    lost its last session may still be exiting)."""
+    for attempt in range(3):
+        r = subprocess.run(["tmux", "-L", SOCKET, "-f", "/dev/null", *args],
+                           capture_output=True, text=True, timeout=20)
+        if r.returncode == 0:
+            return r.stdout
+        time.sleep(0.5 * (attempt + 1))
+    raise AssertionError(f"tmux {args[0]} failed: {r.stderr}")
 
 
 def capture(session: str) -> str:
@@ -69,7 +80,7 @@ def test_demo_in_tmux_is_readable_at_80x24_and_160x48(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     cmd = (f"cd {tmp_path} && env -u COLUMNS -u LINES {sys.executable} -m camber.host.cli demo "
            f"--time-scale 0.2 --dir {runs}; echo $? > {marker}; sleep 60")
-    tmux("-f", "/dev/null", "new-session", "-d", "-s", small_s, "-x", "80", "-y", "24", cmd)
+    tmux("new-session", "-d", "-s", small_s, "-x", "80", "-y", "24", cmd)
     try:
         small = wait_all(small_s, (*PANELS, *KEYS_SHOWN, "connected", "printing", "Hotend", "Bed",
                                    "°C", "camber-demo-dome.stl", "elapsed", "left", "filament"),
@@ -110,7 +121,8 @@ def test_demo_in_tmux_is_readable_at_80x24_and_160x48(tmp_path: Path) -> None:
         assert marker.read_text().strip() == "0"
     finally:
         for s in (small_s, big_s):
-            subprocess.run(["tmux", "kill-session", "-t", s], capture_output=True, timeout=20)
+            subprocess.run(["tmux", "-L", SOCKET, "kill-session", "-t", s], capture_output=True,
+                           timeout=20)
 
 
 def _wait_file(path: Path, timeout: float) -> None:
@@ -129,14 +141,15 @@ def test_closing_the_terminal_ends_the_demo_and_its_children(tmp_path: Path) -> 
     runs = tmp_path / "runs"
     cmd = (f"cd {tmp_path} && env -u COLUMNS -u LINES {sys.executable} -m camber.host.cli demo "
            f"--time-scale 1 --dir {runs}")
-    tmux("-f", "/dev/null", "new-session", "-d", "-s", session, "-x", "80", "-y", "24", cmd)
+    tmux("new-session", "-d", "-s", session, "-x", "80", "-y", "24", cmd)
     try:
         wait_for(session, r"printer (idle|printing)", 60)
         info = json.loads(next(runs.glob("*/data/daemon.json")).read_text())
         pgid = int(info["pid"])
         assert len(_group_members(pgid)) >= 2  # the daemon and its simulator
     finally:
-        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True, timeout=20)
+        subprocess.run(["tmux", "-L", SOCKET, "kill-session", "-t", session],
+                       capture_output=True, timeout=20)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and _group_members(pgid):
         time.sleep(0.3)
