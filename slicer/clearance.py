@@ -128,8 +128,10 @@ class CheckReport:
         return out
 
 
-#: Largest XY spacing (mm) of the test points along a move (travel and extrusion).
+#: Largest XY spacing (mm) of the exact test's points along a travel (finer: a travel can
+#: cross a narrow ridge) and along an extrusion.
 TEST_SPACING = 0.5
+TEST_SPACING_EXTRUDING = 1.0
 #: Fine heightmap cell (mm); material samples are laid at half of it.
 CELL = 0.25
 #: Head collisions this many moves apart (in one layer) are merged into one record.
@@ -288,6 +290,14 @@ def closed_form_bound(head: HeadModel, surface: Surface, tests: Samples, materia
     return np.asarray(shape_term + big - g_test, dtype=float)
 
 
+def _merge_samples(a: Samples, b: Samples) -> Samples:
+    """Two sample sets as one, in time order."""
+    t = np.concatenate([a.t, b.t])
+    order = np.argsort(t, kind="stable")
+    return Samples(np.concatenate([a.xyz, b.xyz])[order], t[order],
+                   np.concatenate([a.move, b.move])[order])
+
+
 def _near_moves(toolpath: Toolpath, moves: NDArray[np.int64], tests: FloatArray,
                 reach: float) -> NDArray[np.bool_]:
     """(M,) which of the moves can lie within `reach` mm (XY) of any test point (T, 3): moves
@@ -339,7 +349,8 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
     Clearance: first the closed form (:func:`closed_form_bound`) at points along every move
     (travel included) close enough that the surface's sag between them stays under
     :data:`SAG` (each point gets its own segments' sag as an allowance); the moves it cannot
-    clear are tested exactly, at points every :data:`TEST_SPACING` mm, against the heightmap
+    clear are tested exactly, at points every :data:`TEST_SPACING` mm along travels and
+    :data:`TEST_SPACING_EXTRUDING` mm along extrusions, against the heightmap
     of the material printed before them (:func:`camber.slicer.heightmap.exact_check`). The
     gantry is checked exactly everywhere.
 
@@ -394,7 +405,10 @@ def check_toolpath(toolpath: Toolpath, profile: Profile, surface: Surface,
         summary["exact_moves"] = int(flagged_moves.size)
         summary["exact_layers"] = int(np.unique(groups[flagged_moves]).size)
         if flagged_moves.size:
-            tests = densify(toolpath.points, flagged_moves, TEST_SPACING)
+            printing = toolpath.extruding[flagged_moves]
+            tests = _merge_samples(
+                densify(toolpath.points, flagged_moves[printing], TEST_SPACING_EXTRUDING),
+                densify(toolpath.points, flagged_moves[~printing], TEST_SPACING))
             upto = np.searchsorted(ext, flagged_moves.max(), side="right")
             near = ext[:upto][_near_moves(toolpath, ext[:upto], tests.xyz, head.radius)]
             material = densify(toolpath.points, near, CELL / 2.0)
