@@ -171,6 +171,10 @@ def slice_model(path: str | Path, profile: Profile, settings: SliceSettings,
     paths = plan_layers([layer.region for layer in layers],
                         PathSettings(w, settings.perimeters, settings.infill,
                                      settings.top_layers, settings.bottom_layers))
+    # a top layer with nothing to print (a sliver above the part's highest point) is no layer
+    while len(paths) > 1 and paths[-1].empty:
+        paths.pop()
+        layers = layers[:-1]
     lap("toolpaths")
     report("lifting", 0.6)
     offsets = np.array([layer.offset for layer in layers], dtype=float)

@@ -150,6 +150,8 @@ def test_paper_block_layers_parallel_the_top_without_stair_steps(parts: dict[str
     tp = r.toolpath
     assert r.report.ok, r.report.lines()
     pts, layer = _extrusion_ends(r)
+    # every layer prints something (no empty layer left at the top)
+    assert np.array_equal(np.unique(tp.layer[tp.extruding]), np.arange(len(tp.layer_offsets)))
     # every layer is an offset copy of the top: z - S is one value per layer
     off = pts[:, 2] - r.surface.height(pts[:, 0], pts[:, 1])
     for k in np.unique(layer):
