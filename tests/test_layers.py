@@ -591,3 +591,27 @@ def test_papers_block_layers_parallel_its_curved_top() -> None:
         assert layer.region.area == pytest.approx(expected, rel=2e-3), layer.k
         (poly,) = layer.region.geoms
         assert not poly.interiors
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 60), snap=st.booleans(),
+       curved=st.booleans())
+def test_triangle_soup_never_crashes(seed: int, n: int, snap: bool, curved: bool) -> None:
+    """Garbage in (random triangles sharing random corners, some degenerate, some lying in
+    the section planes): valid regions out, no exception."""
+    rng = np.random.default_rng(seed)
+    v = rng.uniform(0, 10, size=(max(3, n // 2), 3))
+    if snap:  # corners exactly on planes and duplicated
+        v[:, 2] = np.round(v[:, 2] / H) * H + H / 2
+    f = rng.integers(0, len(v), size=(n, 3))
+    m = trimesh.Trimesh(v, f, process=False)
+    lo = v.min(axis=0)
+    hi = v.max(axis=0)
+    vp = v + np.array([CX - (lo[0] + hi[0]) / 2, CY - (lo[1] + hi[1]) / 2, -lo[2]])
+    placed = PlacedMesh(m, vp, f.astype(np.int64), np.array([CX, CY]), 0.0, [],
+                        np.array([vp.min(axis=0), vp.max(axis=0)]))
+    surface: Surface = Quadratic(-0.02, 0.01, CX, CY) if curved else Planar()
+    layers = slice_layers(placed, surface, H)
+    assert len(layers) >= 1
+    assert all(isinstance(layer.region, MultiPolygon) and layer.region.is_valid
+               for layer in layers)
