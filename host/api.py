@@ -142,10 +142,12 @@ async def _receive_upload(request: web.Request) -> tuple[Path, str, dict[str, st
     return tmp, given, fields
 
 
-async def _queue_upload(request: web.Request, origin: str,
-                        name_field: str | None = None) -> tuple[int, str]:
+async def _queue_upload(request: web.Request, origin: str, name_field: str | None = None,
+                        allow_cli: bool = False) -> tuple[int, str]:
     daemon = request.app[_DAEMON]
     tmp, given, fields = await _receive_upload(request)
+    if allow_cli and fields.get("origin") == "cli":
+        origin = "cli"  # `camber jobs --add`
     try:
         name = safe_name(fields.get(name_field or "") or given or "upload")
         settings: Any = None
@@ -181,7 +183,7 @@ async def get_jobs(request: web.Request) -> web.Response:
 
 
 async def post_job(request: web.Request) -> web.Response:
-    job_id, _ = await _queue_upload(request, "api")
+    job_id, _ = await _queue_upload(request, "api", allow_cli=True)
     return web.json_response({"id": job_id}, status=201)
 
 

@@ -260,6 +260,19 @@ def test_inbox_model_sliced_checked_printed(tmp_path: Path, serve_factory: Any) 
                             "--data", str(d.data)], capture_output=True, text=True, timeout=60)
         out = json.loads(r.stdout)
         assert out["source"].startswith("daemon") and out["jobs"][0]["state"] == "done"
+        # `camber jobs --add` queues a file on the running daemon; a bad cancel says why
+        g = tmp_path / "cli.gcode"
+        g.write_text("G28\nG1 X3 Y3 F3000\n")
+        r = subprocess.run([sys.executable, "-m", "camber.host.cli", "jobs", "--data",
+                            str(d.data), "--add", str(g)], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 0 and "queued" in r.stdout, r.stderr
+        d.wait_job(lambda js: any(j["name"] == "cli.gcode" and j["origin"] == "cli"
+                                  and j["state"] == "done" for j in js))
+        r = subprocess.run([sys.executable, "-m", "camber.host.cli", "jobs", "--data",
+                            str(d.data), "--cancel", "999"], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 2 and "no job 999" in r.stderr
         assert d.stop() == 0
         r = subprocess.run([sys.executable, "-m", "camber.host.cli", "jobs",
                             "--data", str(d.data)], capture_output=True, text=True, timeout=60)

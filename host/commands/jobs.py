@@ -26,6 +26,12 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--api", metavar="HOST:PORT",
                    help="the daemon's API (default: the address in DATA/daemon.json)")
     p.add_argument("--key", metavar="KEY", help="API key (default: DATA/api-key)")
+    p.add_argument("--add", metavar="FILE", action="append", default=[],
+                   help="queue a model or G-code file on the running daemon (repeatable)")
+    p.add_argument("--settings", metavar="JSON",
+                   help='settings for --add, e.g. \'{"surface": "auto", "infill": 0.2}\'')
+    p.add_argument("--cancel", metavar="ID", type=int, action="append", default=[],
+                   help="cancel a job on the running daemon (repeatable)")
     p.set_defaults(func=_jobs)
 
 
@@ -43,6 +49,42 @@ def _from_api(url: str, key: str | None) -> list[dict[str, Any]] | None:
         return None
     jobs = data.get("jobs") if isinstance(data, dict) else None
     return jobs if isinstance(jobs, list) else None
+
+
+def _call(url: str, key: str | None, path: str, body: bytes, ctype: str) -> dict[str, Any]:
+    """POST to the running daemon; CamberError with the daemon's reason on refusal."""
+    req = urllib.request.Request(url.rstrip("/") + path, data=body, method="POST",
+                                 headers={"X-Api-Key": key or "", "Content-Type": ctype})
+    try:
+        with urllib.request.urlopen(req, timeout=60) as resp:
+            data = json.loads(resp.read().decode("utf-8") or "{}")
+    except urllib.error.HTTPError as err:
+        try:
+            why = json.loads(err.read().decode("utf-8")).get("error", "")
+        except ValueError:
+            why = ""
+        raise CamberError(f"refused ({err.code}): {why or err.reason}", path) from None
+    except (urllib.error.URLError, OSError) as err:
+        raise CamberError(f"no daemon answers: {err}", url) from None
+    return data if isinstance(data, dict) else {}
+
+
+def _add(url: str, key: str | None, file: Path, settings: str | None) -> int:
+    import secrets
+
+    try:
+        content = file.read_bytes()
+    except OSError as err:
+        raise CamberError(f"cannot read: {err.strerror or err}", file) from None
+    boundary = secrets.token_hex(16)
+    parts = [("origin", "cli")] + ([("settings", settings)] if settings else [])
+    body = b"".join(f"--{boundary}\r\nContent-Disposition: form-data; name=\"{k}\"\r\n\r\n"
+                    f"{v}\r\n".encode() for k, v in parts)
+    body += (f"--{boundary}\r\nContent-Disposition: form-data; name=\"file\"; "
+             f"filename=\"{file.name}\"\r\nContent-Type: application/octet-stream\r\n\r\n"
+             ).encode() + content + f"\r\n--{boundary}--\r\n".encode()
+    data = _call(url, key, "/api/jobs", body, f"multipart/form-data; boundary={boundary}")
+    return int(data.get("id", 0))
 
 
 def _from_db(data: Path) -> list[dict[str, Any]]:
@@ -77,6 +119,15 @@ def _jobs(args: argparse.Namespace) -> int:
     key = args.key
     if key is None and (data / KEY_NAME).is_file():
         key = (data / KEY_NAME).read_text(encoding="utf-8").strip()
+    if args.add or args.cancel:
+        if not url:
+            raise CamberError("no running daemon found (give --api or --data)", data)
+        for f in args.add:
+            print(f"queued {f} as job {_add(url, key, Path(f), args.settings)}")
+        for job_id in args.cancel:
+            _call(url, key, f"/api/jobs/{job_id}/cancel", b"", "application/json")
+            print(f"cancelled job {job_id}")
+        return 0
     jobs = _from_api(url, key) if url else None
     source = f"daemon at {url}" if jobs is not None else f"database in {data} (daemon down)"
     if jobs is None:
