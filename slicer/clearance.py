@@ -134,7 +134,7 @@ TEST_SPACING = 0.5
 TEST_SPACING_EXTRUDING = 1.0
 #: Fine heightmap cell (mm); material samples are laid at half of it.
 CELL = 0.25
-#: Head collisions this many moves apart (in one layer) are merged into one record.
+#: Violations of one kind this many moves apart (in one layer) are merged into one record.
 MERGE_GAP = 12
 #: Largest allowance (mm) for z - S departing from its chord between the filter's samples
 #: (the curvature sets their spacing; each sample gets the allowance of its own segments).

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .clearance import Violation, merge_runs
+from .clearance import MERGE_GAP, Violation, merge_runs
 from .profile import Profile
 from .toolpath import Toolpath
 
@@ -45,7 +45,7 @@ def check_volume(toolpath: Toolpath, profile: Profile) -> list[Violation]:
     for axis, name in enumerate("xyz"):
         bad = np.flatnonzero(excess[:, axis] > VOLUME_SLACK)
         out += merge_runs(moves[bad], excess[bad, axis], pts[bad], toolpath,
-                          f"build volume {name}", "mm")
+                          f"build volume {name}", "mm", gap=MERGE_GAP)
     return out
 
 
@@ -158,9 +158,11 @@ def check_arm(toolpath: Toolpath, profile: Profile) -> list[Violation]:
     moves = point_moves(toolpath)
     out: list[Violation] = []
     far = np.flatnonzero(stretch > VOLUME_SLACK)
-    out += merge_runs(moves[far], stretch[far], pts[far], toolpath, "arm reach", "mm")
+    out += merge_runs(moves[far], stretch[far], pts[far], toolpath, "arm reach", "mm",
+                      gap=MERGE_GAP)
     near = stretch <= VOLUME_SLACK
     for i, name in enumerate(JOINT_NAMES):
         bad = np.flatnonzero(near & (ex[:, i] > 1e-6))
-        out += merge_runs(moves[bad], ex[bad, i], pts[bad], toolpath, name, "deg")
+        out += merge_runs(moves[bad], ex[bad, i], pts[bad], toolpath, name, "deg",
+                          gap=MERGE_GAP)
     return out
