@@ -98,3 +98,24 @@ def test_build_volume_on_gantry() -> None:
     assert got["build volume y"] == pytest.approx(5.0)
     assert got["build volume z"] == pytest.approx(10.0)
     assert check_toolpath(path_through([(10, 10, 1), (200, 200, 240)]), prof, Planar()).ok
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-85, 85), st.floats(2, 83), st.floats(-8, 93), st.floats(0.5, 20))
+def test_joint_excess_matches_the_pose(j1: float, j2: float, j3: float, past: float) -> None:
+    """A pose within every limit is reachable; the same pose with J1 pushed past its limit is
+    refused by that many degrees (J1 has one solution, so the amount is exact)."""
+    prof = profiles.load("dobot-magician")
+    lim = prof.arm.joint_limits if prof.arm else None
+    assert lim is not None and lim.j3_minus_j2 is not None
+    if not lim.j3_minus_j2.min <= j3 - j2 <= lim.j3_minus_j2.max:
+        return
+    inside = reach.arm_forward(np.array([[j1, j2, j3]]), prof)
+    angles, stretch = reach.arm_joints(inside, prof)
+    ex = reach.joint_excess(angles, prof)
+    assert stretch[0] == 0 and ex.sum(axis=2).min() == pytest.approx(0.0, abs=1e-9)
+    outside = reach.arm_forward(np.array([[lim.j1.max + past, j2, j3]]), prof)
+    angles, _ = reach.arm_joints(outside, prof)
+    ex = reach.joint_excess(angles, prof)
+    best = int(np.argmin(ex.sum(axis=2)[:, 0]))
+    assert ex[best, 0, 0] == pytest.approx(past, abs=1e-6)
