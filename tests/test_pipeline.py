@@ -248,7 +248,7 @@ def test_ellipse_bead_model_extrudes_pi_over_4_of_volumetric(parts: dict[str, Pa
 
 
 OPTIONAL = ["20mm-xyz-cube.stl", "torus.stl", "x-end-idler.stl",
-            "SinCosFlatScaled_Positioned.stl", "wave_round.stl"]
+            "SinCosFlatScaled_Positioned.stl", "wave_round.stl", "3DBenchy.stl"]
 
 
 @pytest.mark.parametrize("model", OPTIONAL)
