@@ -22,7 +22,10 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import struct
+import warnings as warnings_module
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +41,8 @@ MIN_FACET_AREA = 1e-12
 #: A part thinner than this in any axis (mm), or with less volume (mm^3), cannot be sliced.
 MIN_EXTENT = 1e-6
 MIN_VOLUME = 1e-9
+#: Coordinates beyond this (mm) are garbage or the wrong units.
+MAX_COORD = 1e6
 #: Vertices closer than this grid (mm) are merged.
 MERGE_TOL = 1e-6
 
@@ -147,10 +152,13 @@ def _read(path: Path, shown: str) -> tuple[NDArray[np.float64], NDArray[np.int64
         # ASCII STL: names and comments may be in any encoding; trimesh would need a charset
         # detector for anything but UTF-8, and the numbers are ASCII anyway
         data = data.decode("utf-8", errors="replace").encode("utf-8")
-    elif ext == "":
+    elif ext in ("obj", "off"):
+        # text formats: as for ASCII STL, any encoding will do
+        data = data.decode("utf-8", errors="replace").encode("utf-8")
+    if ext == "":
         raise SlicerInputError("no file name extension: cannot tell the mesh format "
                                "(use .stl, .obj or .3mf)", shown)
-    elif ext not in trimesh.available_formats():
+    if ext not in trimesh.available_formats():
         raise SlicerInputError(f"unknown mesh format '.{ext}' (use STL, OBJ or 3MF)", shown)
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=ext, force="mesh", process=False)
@@ -382,8 +390,13 @@ def _repair(vertices: NDArray[np.float64], faces: NDArray[np.int64],
         raise SlicerInputError("empty mesh: no facets", shown)
     if not np.isfinite(vertices).all():
         raise SlicerInputError("vertex coordinates are not finite (NaN or infinity)", shown)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise SlicerInputError("vertices are not 3-D points", shown)
     if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
         raise SlicerInputError("facets refer to vertices that do not exist", shown)
+    if np.abs(vertices).max() > MAX_COORD:
+        raise SlicerInputError(f"coordinates beyond {MAX_COORD:g} mm: not a printable part "
+                               "(wrong units or garbage numbers)", shown)
 
     v, f = _merge_vertices(vertices, faces)
     n = len(v)
@@ -462,9 +475,25 @@ def load_mesh(path: str | Path) -> LoadedMesh:
             NaN coordinates; a mesh with zero thickness or volume.
     """
     shown = str(path)
-    vertices, faces = _read(Path(path), shown)
-    mesh, volume, warnings = _repair(vertices, faces, shown)
+    with _quiet():
+        vertices, faces = _read(Path(path), shown)
+        mesh, volume, warnings = _repair(vertices, faces, shown)
     return LoadedMesh(mesh=mesh, path=shown, warnings=warnings, volume=volume)
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Keep trimesh's log messages (tracebacks of its fallbacks) and numpy's warnings about
+    garbage numbers off the user's terminal: what matters becomes one SlicerInputError line."""
+    log = logging.getLogger("trimesh")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        with np.errstate(all="ignore"), warnings_module.catch_warnings():
+            warnings_module.simplefilter("ignore")
+            yield
+    finally:
+        log.setLevel(level)
 
 
 def place(loaded: LoadedMesh, profile: Profile) -> PlacedMesh:

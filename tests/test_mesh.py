@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from camber.host.profiles import load as load_profile
 from camber.slicer.errors import SlicerInputError
@@ -286,3 +289,38 @@ def test_overlapping_shells_merge_but_cavities_stay(tmp_path: Path) -> None:
     loaded = load_mesh(hollow)
     assert loaded.warnings == []
     assert loaded.volume == pytest.approx(outer.volume + inner.volume)  # inner's is negative
+
+
+_BOX_BIN = trimesh.creation.box((10, 10, 10)).export(file_type="stl")
+_BOX_ASCII = trimesh.creation.box((10, 10, 10)).export(file_type="stl_ascii").encode()
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(base=st.sampled_from(["bin", "ascii", "none"]),
+       edits=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), max_size=20),
+       cut=st.one_of(st.none(), st.integers(0, 10**6)), junk=st.binary(max_size=300),
+       ext=st.sampled_from(["stl", "obj", "off", "ply", "3mf"]))
+def test_corrupted_files_load_or_fail_in_one_line(tmp_path_factory: pytest.TempPathFactory,
+                                                  caplog: pytest.LogCaptureFixture, base: str,
+                                                  edits: list[tuple[int, int]],
+                                                  cut: int | None, junk: bytes,
+                                                  ext: str) -> None:
+    data = bytearray(_BOX_BIN if base == "bin" else _BOX_ASCII if base == "ascii" else junk)
+    for pos, byte in edits:
+        if data:
+            data[pos % len(data)] = byte
+    if cut is not None and data:
+        data = data[: cut % len(data)]
+    path = tmp_path_factory.mktemp("fuzz") / f"part.{ext if base == 'none' else 'stl'}"
+    path.write_bytes(bytes(data))
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        try:
+            loaded = load_mesh(path)
+        except SlicerInputError as err:
+            assert "\n" not in str(err) and err.problem
+        else:
+            assert loaded.volume is not None and loaded.volume > 0
+            assert np.isfinite(loaded.mesh.vertices).all()
+    assert not caplog.records  # nothing from trimesh's logger reaches the terminal
