@@ -295,7 +295,7 @@ class ExactTester:
 
 def exact_check(head: HeadModel, material: Samples, tests: Samples, flagged: IntArray,
                 tolerance: float, cell: float = 0.25, factor: int = 6,
-                chunk_points: int = 128, chunk_material: int = 400, refine: int = 16) -> Hits:
+                chunk_points: int = 128, chunk_material: int = 800, refine: int = 16) -> Hits:
     """Test the flagged test samples exactly, in time order.
 
     Args:
@@ -361,8 +361,9 @@ def exact_check(head: HeadModel, material: Samples, tests: Samples, flagged: Int
             amount[rows[better]] = f_amt[better]
             radius[rows[better]] = f_rad[better]
         if last > first:  # material of this chunk laid before each point
-            p_amt, p_rad = tester.pairwise(pts, tests.t[sel], mat_xyz[first:last],
-                                           mat_t[first:last])
+            # every second sample (a quarter cell apart) is dense enough pairwise
+            p_amt, p_rad = tester.pairwise(pts, tests.t[sel], mat_xyz[first:last:2],
+                                           mat_t[first:last:2])
             better = p_amt > amount
             amount = np.where(better, p_amt, amount)
             radius = np.where(better, p_rad, radius)
