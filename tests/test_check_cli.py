@@ -39,16 +39,19 @@ def test_paper_block_passes_with_its_surface(paper_block: Path) -> None:
 
 def test_paper_block_fails_with_a_steeper_surface(paper_block: Path) -> None:
     r = run_camber("check", str(paper_block), "--surface", "quadratic:A=-0.05,B=0",
-                   "--layer-height", "0.3")
+                   "--layer-height", "0.3", "--limit", "100000")  # every record
     assert r.returncode == 3, r.stdout + r.stderr
-    assert "NOT printable" in r.stdout
+    assert "NOT printable" in r.stdout and "more" not in r.stdout
     records = re.findall(r"layer (\d+) at x=([\d.]+) y=([\d.]+) z=([\d.]+): (.+?) collides by "
                          r"([\d.]+) mm", r.stdout)
-    assert len(records) >= 5
+    assert len(records) >= 20
     for layer, x, y, _, what, amount in records:
         assert what in ("nozzle cone", "nozzle hex", "heater block", "gantry")
         assert 95.0 <= float(x) <= 125.0 and 90.0 <= float(y) <= 130.0  # on the part
         assert float(amount) >= 0.05 and int(layer) >= 0
+        # by hand: z = 15 - 0.05 x^2 first collides at the cone's edge (0.48 mm up at 0.98 mm
+        # out) where 0.05 (1.96 |x| - 0.96) > 0.53, i.e. |x| > 5.9 mm from the centre
+        assert abs(float(x) - 110.0) > 5.5, (x, y, what)
     # the summary per part names the worst place
     assert re.search(r"^  (nozzle cone|nozzle hex|heater block): \d+ moves in \d+ runs, layers "
                      r"\d+\.\.\d+; worst [\d.]+ mm at layer \d+ x=", r.stdout, re.M)
