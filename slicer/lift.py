@@ -14,11 +14,14 @@ Units: mm.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
+from shapely.geometry.base import BaseGeometry
 
 from .surfaces import Surface
 from .toolpath import MoveKind
@@ -81,14 +84,35 @@ def subdivide(xy: FloatArray, counts: NDArray[np.int64]) -> tuple[FloatArray,
     return pts, src
 
 
+def _inside(xy: FloatArray, seg_layer: NDArray[np.int32], which: NDArray[np.bool_],
+            regions: dict[int, BaseGeometry]) -> NDArray[np.bool_]:
+    """For the segments xy[i] -> xy[i+1] marked in ``which``: does the straight XY line lie
+    inside ``regions[seg_layer[i]]``? (N-1,) bool, False where not asked."""
+    out = np.zeros(len(xy) - 1, dtype=bool)
+    idx = np.flatnonzero(which)
+    if len(idx) == 0:
+        return out
+    lines = shapely.linestrings(np.stack([xy[idx], xy[idx + 1]], axis=1))
+    lay = seg_layer[idx]
+    bounds = np.flatnonzero(np.r_[True, lay[1:] != lay[:-1], True])
+    for a, b in itertools.pairwise(bounds.tolist()):  # one vectorized test per layer
+        region = regions.get(int(lay[a]))
+        if region is not None and not region.is_empty:
+            out[idx[a:b]] = shapely.covered_by(lines[a:b], region)
+    return out
+
+
 def lift(layer_paths: Sequence[LayerPaths], offsets: FloatArray, surface: Surface,
-         tol: float = DEFAULT_TOLERANCE, comb_max: float = 3.0) -> LiftedPath:
+         tol: float = DEFAULT_TOLERANCE, comb_max: float = 3.0,
+         comb_inside: bool = True) -> LiftedPath:
     """Join all layers into one path, subdivide and lift it onto z = S(x, y) + c_k.
 
-    ``offsets`` (L,) are the layers' c_k (mm). A connector travel within a layer no longer than
-    ``comb_max`` (mm) follows the layer surface without retracting (as slicers' combing does);
-    since every earlier layer lies below the current surface, it never dips into printed
-    material by more than ``tol``.
+    ``offsets`` (L,) are the layers' c_k (mm). A connector travel within a layer follows the
+    layer surface without retracting (as slicers' combing does) when it is no longer than
+    ``comb_max`` (mm) or (``comb_inside``) when its straight XY line stays inside that layer's
+    ``LayerPaths.comb`` area (inside the outer wall). Since every earlier layer lies
+    below the current surface, such a travel never dips into printed material by more than
+    ``tol``. Other travels are long: ``travel.py`` lifts them over the part.
     """
     used = [lp for lp in layer_paths if not lp.empty]
     if not used:
@@ -107,6 +131,9 @@ def lift(layer_paths: Sequence[LayerPaths], offsets: FloatArray, surface: Surfac
     d = np.diff(xy, axis=0)
     xy_len = np.hypot(d[:, 0], d[:, 1])
     long = (kind == MoveKind.TRAVEL) & (between | (xy_len > comb_max))
+    if comb_inside:
+        combs = {lp.k: lp.comb for lp in used if lp.comb is not None}
+        long &= ~_inside(xy, seg_layer, long & ~between, combs)
     counts = subdivision_counts(surface, xy[:-1], xy[1:], tol)
     counts[long] = 1
     pts2, src = subdivide(xy, counts)

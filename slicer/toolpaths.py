@@ -39,11 +39,14 @@ class LayerPaths:
         xy: (P, 2) float64 XY points in mm.
         kind: (P-1,) int8 MoveKind of the segment from xy[i] to xy[i+1]; connectors between
             paths are ``MoveKind.TRAVEL``.
+        comb: where a travel may stay on the layer without retracting (the area inside the
+            outer wall's centre line), or None.
     """
 
     k: int
     xy: FloatArray
     kind: KindArray
+    comb: BaseGeometry | None = None
 
     @property
     def empty(self) -> bool:
@@ -344,5 +347,6 @@ def plan_layers(regions: Sequence[BaseGeometry], settings: PathSettings) -> list
             blocks.append(_segments_block(skin[skin_island == isl], MoveKind.SKIN))
             blocks.append(_segments_block(fill[fill_island == isl], MoveKind.FILL))
         xy, kind_arr = _join(blocks)
-        out.append(LayerPaths(k, xy, kind_arr))
+        comb = walls[0][k] if settings.perimeters > 0 else r[k]
+        out.append(LayerPaths(k, xy, kind_arr, comb))
     return out

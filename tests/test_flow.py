@@ -155,3 +155,23 @@ def test_trapezoidal_times() -> None:
     corner = np.array([[0.0, 0, 0], [10, 0, 0], [10, 10, 0]])
     args = (np.array([50.0, 50.0]), np.zeros(2), np.array([1000.0, 1000.0]))
     assert move_times(straight, *args).sum() < move_times(corner, *args).sum()
+
+
+def test_travels_inside_the_walls_comb_on_the_surface_and_others_lift() -> None:
+    import shapely
+
+    s = Quadratic(-0.01, 0.0, 0.0, 0.0)
+    u = shapely.box(0, 0, 20, 4).union(shapely.box(0, 0, 4, 20))  # an L: (18, 2) -> (2, 18)
+    inside = LayerPaths(0, np.array([[1.0, 1], [18, 2], [2, 3], [2, 18]]),
+                        np.array([F, T, F], dtype=np.int8), comb=u)
+    across = LayerPaths(1, np.array([[1.0, 1], [18, 2], [2, 18], [2, 19]]),
+                        np.array([F, T, F], dtype=np.int8), comb=u)
+    out = lift([inside, across], np.array([0.2, 0.4]), s, tol=0.01, comb_max=3.0)
+    trav = out.kind == MoveKind.TRAVEL
+    # layer 0: a 16 mm travel inside the L follows the surface, subdivided, not retracted
+    assert not out.long_travel[trav & (out.layer == 0)].any()
+    assert (trav & (out.layer == 0)).sum() > 1
+    # layer 1: from (18, 2) straight to (2, 18) leaves the L: lifted; and the layer change too
+    assert out.long_travel[trav & (out.layer == 1)].sum() == 2
+    no_comb = lift([inside], np.array([0.2]), s, tol=0.01, comb_max=3.0, comb_inside=False)
+    assert no_comb.long_travel.sum() == 1
