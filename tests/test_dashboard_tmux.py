@@ -134,7 +134,7 @@ def _wait_file(path: Path, timeout: float) -> None:
 
 def test_closing_the_terminal_ends_the_demo_and_its_children(tmp_path: Path) -> None:
     """The interactive demo gets SIGHUP when its terminal goes away: the daemon and the
-    simulator (the daemon's process group) end with it."""
+    simulator (a child of the daemon) end with it."""
     if shutil.which("tmux") is None:
         pytest.skip("tmux is not installed (apt-get install tmux)")
     session = f"camber-hup-{tmp_path.name}"[:60]
@@ -145,20 +145,24 @@ def test_closing_the_terminal_ends_the_demo_and_its_children(tmp_path: Path) -> 
     try:
         wait_for(session, r"printer (idle|printing)", 60)
         info = json.loads(next(runs.glob("*/data/daemon.json")).read_text())
-        pgid = int(info["pid"])
-        assert len(_group_members(pgid)) >= 2  # the daemon and its simulator
+        daemon = int(info["pid"])
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and len(_tree(daemon)) < 2:
+            time.sleep(0.2)
+        children = _tree(daemon)
+        assert len(children) >= 2, children  # the daemon and its simulator
     finally:
         subprocess.run(["tmux", "-L", SOCKET, "kill-session", "-t", session],
                        capture_output=True, timeout=20)
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and _group_members(pgid):
+    while time.monotonic() < deadline and _alive(children):
         time.sleep(0.3)
-    assert not _group_members(pgid), "the daemon or simulator outlived the closed terminal"
+    assert not _alive(children), "the daemon or simulator outlived the closed terminal"
 
 
-def _group_members(pgid: int) -> list[int]:
-    """Live processes in process group `pgid`."""
-    found = []
+def _procs() -> dict[int, tuple[int, str]]:
+    """pid -> (parent pid, state) of every process (from /proc)."""
+    found = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -166,6 +170,24 @@ def _group_members(pgid: int) -> list[int]:
             fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            found.append(int(entry.name))
+        found[int(entry.name)] = (int(fields[1]), fields[0])
     return found
+
+
+def _tree(root: int) -> set[int]:
+    """`root` and its live descendants (the daemon, its simulator, its slicing worker)."""
+    procs = _procs()
+    tree = {root} if root in procs and procs[root][1] != "Z" else set()
+    grew = True
+    while grew:
+        grew = False
+        for pid, (ppid, state) in procs.items():
+            if ppid in tree and pid not in tree and state != "Z":
+                tree.add(pid)
+                grew = True
+    return tree
+
+
+def _alive(pids: set[int]) -> set[int]:
+    procs = _procs()
+    return {p for p in pids if p in procs and procs[p][1] != "Z"}

@@ -25,9 +25,9 @@ def _env() -> dict[str, str]:
     return dict(os.environ, PYTHONUNBUFFERED="1")
 
 
-def _group_members(pgid: int) -> list[int]:
-    """Live processes in process group `pgid` (from /proc)."""
-    found = []
+def _procs() -> dict[int, tuple[int, str]]:
+    """pid -> (parent pid, state) of every process (from /proc)."""
+    found = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -35,10 +35,27 @@ def _group_members(pgid: int) -> list[int]:
             fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        state, pgrp = fields[0], int(fields[2])
-        if pgrp == pgid and state != "Z":
-            found.append(int(entry.name))
+        found[int(entry.name)] = (int(fields[1]), fields[0])
     return found
+
+
+def _tree(root: int) -> set[int]:
+    """`root` and its live descendants (the daemon, its simulator, its slicing worker)."""
+    procs = _procs()
+    tree = {root} if root in procs and procs[root][1] != "Z" else set()
+    grew = True
+    while grew:
+        grew = False
+        for pid, (ppid, state) in procs.items():
+            if ppid in tree and pid not in tree and state != "Z":
+                tree.add(pid)
+                grew = True
+    return tree
+
+
+def _alive(pids: set[int]) -> set[int]:
+    procs = _procs()
+    return {p for p in pids if p in procs and procs[p][1] != "Z"}
 
 
 def test_two_headless_demos_at_once_complete(tmp_path: Path) -> None:
@@ -53,7 +70,7 @@ def test_two_headless_demos_at_once_complete(tmp_path: Path) -> None:
         m = re.search(r"daemon pid=(\d+) api=(\S+) inbox=(\S+) folder=(\S+)", out)
         assert m, out
         apis.append(m.group(2))
-        assert not _group_members(int(m.group(1))), "the daemon's group outlived the demo"
+        assert not _alive({int(m.group(1))}), "the daemon outlived the demo"
         assert not Path(m.group(4)).exists(), "the temp folder was left behind"
         assert "printing" in out  # it followed the job through the print
     assert apis[0] != apis[1]
@@ -88,16 +105,16 @@ def test_sighup_ends_the_daemon_and_simulator(tmp_path: Path) -> None:
         if not line and proc.poll() is not None:
             break
     assert pgid is not None, proc.stderr.read() if proc.stderr else ""
-    # The daemon starts the simulator in its group; wait until both are there.
+    # Wait until the daemon has started its simulator (a child of the daemon).
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and len(_group_members(pgid)) < 2:
+    while time.monotonic() < deadline and len(_tree(pgid)) < 2:
         time.sleep(0.2)
-    members = _group_members(pgid)
-    assert len(members) >= 2, members
+    children = _tree(pgid)
+    assert len(children) >= 2, children
     proc.send_signal(signal.SIGHUP)
     proc.communicate(timeout=60)
     assert proc.returncode != 0
     deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and _group_members(pgid):
+    while time.monotonic() < deadline and _alive(children):
         time.sleep(0.2)
-    assert not _group_members(pgid), "children outlived the demo after SIGHUP"
+    assert not _alive(children), "children outlived the demo after SIGHUP"

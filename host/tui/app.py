@@ -17,6 +17,7 @@ from textual import work
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Footer
 
@@ -133,6 +134,10 @@ class DashboardApp(App[None]):
     @work(exclusive=True, group="link")
     async def _link(self) -> None:
         """Poll status and listen to events; on any failure, show it and start over."""
+        with contextlib.suppress(NoMatches):  # the app is closing: its widgets are gone
+            await self._link_loop()
+
+    async def _link_loop(self) -> None:
         assert self.client is not None
         delay = 0.5
         while True:
@@ -177,6 +182,10 @@ class DashboardApp(App[None]):
 
     async def _listen(self) -> None:
         """Read the event WebSocket; reconnect after a pause if it closes."""
+        with contextlib.suppress(NoMatches):
+            await self._listen_loop()
+
+    async def _listen_loop(self) -> None:
         assert self.client is not None
         while True:
             try:
@@ -194,7 +203,7 @@ class DashboardApp(App[None]):
     @work(exclusive=True, group="refresh")
     async def _refresh_once(self) -> None:
         assert self.client is not None
-        with contextlib.suppress(DaemonUnreachable, DaemonError):
+        with contextlib.suppress(DaemonUnreachable, DaemonError, NoMatches):
             self.apply_status(await self.client.status())
 
     # --- what the daemon says ----------------------------------------------------------------
@@ -293,7 +302,8 @@ class DashboardApp(App[None]):
             self.screen.add(direction, text)
 
     def _sample(self) -> None:
-        self.query_one("#temps", TemperaturePanel).sample()
+        with contextlib.suppress(NoMatches):
+            self.query_one("#temps", TemperaturePanel).sample()
 
     # --- preview -----------------------------------------------------------------------------
     def _update_preview(self, view: StatusView) -> None:
@@ -311,6 +321,10 @@ class DashboardApp(App[None]):
     async def _fetch_preview(self, job_id: Any, layer: int) -> None:
         """Fetch the current layer, then a few earlier ones for the side view. When the
         current one fails, the next status answer tries again."""
+        with contextlib.suppress(NoMatches):
+            await self._fetch_preview_layers(job_id, layer)
+
+    async def _fetch_preview_layers(self, job_id: Any, layer: int) -> None:
         assert self.client is not None
         preview = self.query_one("#preview", LayerPreview)
         wanted = [layer, *sorted({round(i * layer / 6) for i in range(6)} - {layer})]
@@ -343,6 +357,10 @@ class DashboardApp(App[None]):
     @work(group="actions")
     async def _send(self, action: str) -> None:
         """POST a printer action and log what came of it."""
+        with contextlib.suppress(NoMatches):
+            await self._send_action(action)
+
+    async def _send_action(self, action: str) -> None:
         if self.client is None:
             self.events_log.add("error", f"{action}: no daemon")
             return
@@ -407,6 +425,10 @@ class DashboardApp(App[None]):
 
     @work(group="actions")
     async def _command(self, line: str) -> None:
+        with contextlib.suppress(NoMatches):
+            await self._send_command(line)
+
+    async def _send_command(self, line: str) -> None:
         if self.client is None:
             self.console_line("!", "no daemon")
             return
@@ -427,6 +449,10 @@ class DashboardApp(App[None]):
 
     @work(group="actions")
     async def _queue_call(self, what: str, job_id: Any, position: int) -> None:
+        with contextlib.suppress(NoMatches):
+            await self._queue_request(what, job_id, position)
+
+    async def _queue_request(self, what: str, job_id: Any, position: int) -> None:
         if self.client is None:
             return
         try:
