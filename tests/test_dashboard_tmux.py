@@ -36,6 +36,15 @@ def tmux(*args: str) -> str:
     raise AssertionError(f"tmux {args[0]} failed: {r.stderr}")
 
 
+def end_session(session: str) -> None:
+    """Kill our session; once our server has no session left, remove its socket file."""
+    subprocess.run(["tmux", "-L", SOCKET, "kill-session", "-t", session], capture_output=True,
+                   timeout=20)
+    if subprocess.run(["tmux", "-L", SOCKET, "ls"], capture_output=True, timeout=20).returncode:
+        base = Path(os.environ.get("TMUX_TMPDIR") or "/tmp") / f"tmux-{os.getuid()}"
+        (base / SOCKET).unlink(missing_ok=True)
+
+
 def capture(session: str) -> str:
     return tmux("capture-pane", "-p", "-t", session)
 
@@ -121,8 +130,7 @@ def test_demo_in_tmux_is_readable_at_80x24_and_160x48(tmp_path: Path) -> None:
         assert marker.read_text().strip() == "0"
     finally:
         for s in (small_s, big_s):
-            subprocess.run(["tmux", "-L", SOCKET, "kill-session", "-t", s], capture_output=True,
-                           timeout=20)
+            end_session(s)
 
 
 def _wait_file(path: Path, timeout: float) -> None:
@@ -152,8 +160,7 @@ def test_closing_the_terminal_ends_the_demo_and_its_children(tmp_path: Path) -> 
         children = _tree(daemon)
         assert len(children) >= 2, children  # the daemon and its simulator
     finally:
-        subprocess.run(["tmux", "-L", SOCKET, "kill-session", "-t", session],
-                       capture_output=True, timeout=20)
+        end_session(session)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and _alive(children):
         time.sleep(0.3)
