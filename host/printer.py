@@ -159,8 +159,9 @@ class MarlinMachine:
 
 def _machine_for(profile: Profile) -> LinkMachine:
     if profile.protocol == "dobot":
-        raise CamberError("the Dobot binary protocol link is not implemented yet; use the "
-                          "dobot-magician profile (Marlin-based printing firmware)", profile.name)
+        from .dobot_link import DobotMachine
+
+        return DobotMachine(profile)
     return MarlinMachine(profile)
 
 

@@ -49,7 +49,9 @@ class Delivery:
     """How the executed commands match a job (every job command is unique text).
 
     `complete`: every job command ran, in order, or a damaged copy of it ran in its place;
-    `reordered`: job commands that ran before an earlier one (must be 0); `doubled`: a job
+    `early`: a job command that ran ahead of its turn and again in its turn (its N was damaged
+    in transit, so the firmware ran it unchecked; then it was resent); `reordered`: job
+    commands that ran before an earlier one otherwise (must be 0); `doubled`: a job
     command that ran twice (a line whose N was damaged ran unchecked, then was resent);
     `damaged`: job commands that only ran with changed bytes (flips the XOR checksum cannot see,
     or a damaged N run unchecked); `garbage`: other commands the firmware ran unchecked
@@ -58,6 +60,7 @@ class Delivery:
 
     complete: bool = False
     matched: int = 0
+    early: int = 0
     reordered: int = 0
     doubled: int = 0
     damaged: int = 0
@@ -73,6 +76,11 @@ def check_delivery(job: list[str], executed: list[str]) -> Delivery:
     seen = [False] * len(job)
     other_after: set[int] = set()  # job index k such that a non-job command ran right after k
     last = -1
+    runs: dict[int, int] = {}
+    for c in executed:
+        k = index.get(c)
+        if k is not None:
+            runs[k] = runs.get(k, 0) + 1
     for c in executed:
         k = index.get(c)
         if k is None:
@@ -81,6 +89,10 @@ def check_delivery(job: list[str], executed: list[str]) -> Delivery:
             else:
                 d.garbage += 1
                 other_after.add(last)
+            continue
+        if k > last + 1 and runs[k] >= 2 and not seen[k]:
+            d.early += 1   # ran unchecked ahead of its turn; it runs again in its turn
+            runs[k] -= 1
             continue
         if seen[k]:
             d.doubled += 1

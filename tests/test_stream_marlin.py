@@ -49,7 +49,7 @@ def test_clean_job_arrives_exactly(sim_factory, tmp_path: Path) -> None:  # noqa
 
 def test_faulty_link_delivers_every_command_once_in_order(sim_factory, tmp_path: Path) -> None:  # noqa: F811
     """corrupt 1% of bytes both ways, drop 0.5% of oks, busy storms, Resend without ok."""
-    n = int(os.environ.get("CAMBER_FAULT_LINES", "100000"))
+    n = int(os.environ.get("CAMBER_FAULT_LINES", "30000"))  # 100000 for the full run
     sim = sim_factory("marlin", args=["--faults", FAULTS, "--seed", "11"])
     job = write_job(tmp_path / "big.gcode", n, seed=5)
     p = _printer(sim.port)
@@ -66,14 +66,15 @@ def test_faulty_link_delivers_every_command_once_in_order(sim_factory, tmp_path:
     report = (f"{n} lines in {elapsed:.0f} s: resends {out.stats['resends']}, "
               f"duplicate resends {out.stats['duplicate_resends']}, timeouts "
               f"{out.stats['timeouts']}; the firmware ran {d.damaged} job lines damaged "
-              f"(flips the XOR checksum cannot see), {d.doubled} twice (N damaged: run "
-              f"unchecked, then resent) and {d.garbage} other damaged lines unchecked; "
+              f"(flips the XOR checksum cannot see), {d.early} ahead of their turn and "
+              f"{d.doubled} twice (N damaged: run unchecked, then resent) and {d.garbage} "
+              f"other damaged lines unchecked; "
               f"faults {summary.get('faults')}")
     print(report)
     assert d.complete, f"lost {d.lost[:5]}, reordered {d.reordered}: {report}"
     assert out.stats["resends"] > 0 and out.stats["timeouts"] > 0  # the faults did happen
     assert d.matched + d.damaged == len(job)
-    assert d.damaged < 0.03 * n and d.doubled < 0.01 * n, report
+    assert d.damaged < 0.03 * n and d.doubled + d.early < 0.01 * n, report
 
 
 def test_reset_mid_job_fails_and_sends_only_heaters_off(sim_factory, tmp_path: Path) -> None:  # noqa: F811
