@@ -118,3 +118,13 @@ def test_sighup_ends_the_daemon_and_simulator(tmp_path: Path) -> None:
     while time.monotonic() < deadline and _alive(children):
         time.sleep(0.2)
     assert not _alive(children), "children outlived the demo after SIGHUP"
+
+
+def test_headless_demo_that_does_not_complete_exits_1_with_the_reason(tmp_path: Path) -> None:
+    r = subprocess.run(demo_cmd("--headless", "--exit-when-done", "--time-scale", "1",
+                                "--timeout", "3"),
+                       cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "error: the demo print ended timeout: the print did not finish within 3 s" in r.stderr
+    m = re.search(r"daemon pid=(\d+)", r.stdout)
+    assert m and not _alive({int(m.group(1))})
