@@ -26,7 +26,7 @@ class SerialTransport:
         self.baud = baud
         self._on_data = on_data
         self._on_lost = on_lost
-        self._ser: serial.SerialBase | None = None
+        self._ser: serial.Serial | None = None
         self._thread: threading.Thread | None = None
         self._closing = False
         self._write_lock = threading.Lock()
@@ -40,8 +40,8 @@ class SerialTransport:
         """Open the port and start the reader; PortError if it cannot be opened."""
         self._closing = False
         try:
-            ser = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0.2,
-                                        write_timeout=5.0, do_not_open=True)
+            ser: serial.Serial = serial.serial_for_url(
+                self.url, baudrate=self.baud, timeout=0.2, write_timeout=5.0, do_not_open=True)
             ser.dsrdtr = False
             ser.rtscts = False
             ser.open()
