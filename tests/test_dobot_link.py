@@ -47,7 +47,8 @@ def test_decoder_drops_damaged_frames(params: bytes, pos: int, flip: int) -> Non
     raw = bytearray(dp.encode(dp.CP_CMD, 3, params))
     i = 3 + pos % (len(raw) - 3)  # damage length, payload or checksum
     raw[i] ^= flip
-    got = dp.FrameDecoder().feed(bytes(raw) + dp.get_pose())
+    # a damaged length can hold the decoder until that many bytes came: more frames follow
+    got = dp.FrameDecoder().feed(bytes(raw) + dp.get_pose() * 40)
     assert got[-1] == dp.Frame(dp.GET_POSE, 0, b"")
     assert dp.Frame(dp.CP_CMD, 3, params) not in got
 
