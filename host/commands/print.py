@@ -8,6 +8,7 @@ the print failed; 2 for bad input.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import tempfile
 from pathlib import Path
@@ -83,7 +84,13 @@ def _run(args: argparse.Namespace) -> int:
                 bar.start()
                 task = bar.add_task(gcode.name, total=1, layer=-1)
             printer.start_job(gcode, gcode.name)
-            outcome = printer.wait_job()
+            try:
+                outcome = printer.wait_job()
+            except KeyboardInterrupt:  # leave the printer safe: heaters off, head lifted
+                printer.cancel()
+                with contextlib.suppress(TimeoutError):
+                    printer.wait_job(10.0)
+                raise
         finally:
             if bar is not None:
                 bar.stop()
