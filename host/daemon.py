@@ -767,8 +767,13 @@ def setup_logging(data: Path, level: str, verbosity: int) -> None:
 def serve(cfg: DaemonConfig, verbosity: int = 0) -> int:
     """Run the daemon in this process until it is stopped."""
     data = cfg.data_dir()
-    data.mkdir(parents=True, exist_ok=True)
-    setup_logging(data, cfg.log_level, verbosity)
+    try:
+        data.mkdir(parents=True, exist_ok=True)
+        cfg.inbox_dir().mkdir(parents=True, exist_ok=True)
+        setup_logging(data, cfg.log_level, verbosity)
+    except OSError as err:
+        raise CamberError(f"cannot use this folder: {err.strerror or err}",
+                          err.filename or data) from None
 
     async def main() -> int:
         daemon = Daemon(cfg)

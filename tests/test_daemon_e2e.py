@@ -489,6 +489,13 @@ def test_serve_refuses_bad_flags(tmp_path: Path) -> None:
     assert r.returncode == 2 and "api.listen" in r.stderr and len(r.stderr.splitlines()) == 1
     r = run("--profile", "no-such-printer")
     assert r.returncode == 2 and "unknown profile" in r.stderr
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    r = subprocess.run([sys.executable, "-m", "camber.host.cli", "serve", "--data",
+                        str(blocker / "data"), "--printer", "sim"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "cannot use this folder" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
