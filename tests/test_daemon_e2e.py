@@ -294,6 +294,8 @@ def test_bad_input_fails_alone_good_job_prints(tmp_path: Path, serve_factory: An
     drop(d.inbox, "evil.yaml", b"!!python/object/apply:os.system ['touch /tmp/pwned']\n")
     drop(d.inbox, "evil.stl", good)
     drop(d.inbox, "notes.txt", b"hello")
+    drop(d.inbox, "steep.stl", box_stl(tmp_path / "steep.stl", (8, 8, 1)).read_bytes())
+    drop(d.inbox, "steep.yaml", b"surface: quadratic:A=0.2,B=0.2\nlayer_height: 0.3\n")
     (d.inbox / "link.stl").symlink_to("/etc/passwd")
     (d.inbox / "still-writing.stl.part").write_bytes(b"partial")
     drop(d.inbox, "good.stl", good)
@@ -335,6 +337,7 @@ def test_bad_input_fails_alone_good_job_prints(tmp_path: Path, serve_factory: An
         names = {j["name"]: j["state"] for j in js}
         want = {"garbage.stl", "half.stl", "badyaml.stl", "unknown.stl", "evil.stl",
                 "notes.txt", "link.stl", "good.stl", "slow.stl", "escape.gcode", "win.gcode",
+                "steep.stl",
                 "binary.gcode", "tool.exe"}
         return want <= set(names) and all(
             j["state"] in ("done", "failed") for j in js if j["name"] in want)
@@ -353,6 +356,7 @@ def test_bad_input_fails_alone_good_job_prints(tmp_path: Path, serve_factory: An
         "notes.txt": "not a model or G-code",
         "link.stl": "symbolic link",
         "binary.gcode": "not ASCII",
+        "steep.stl": "not printable: layer",
         "tool.exe": "not a model",
     }
     for name, part in reasons.items():
