@@ -538,3 +538,30 @@ def test_own_simulator_ends_with_the_daemon(tmp_path: Path, serve_factory: Any,
     code = d.proc.wait(30)
     assert code == (0 if how == signal.SIGINT else -signal.SIGKILL)
     assert _gone(sim_pid)
+
+
+def test_printer_lost_mid_job_then_back(tmp_path: Path, serve_factory: Any) -> None:
+    """The printer's port vanishes mid-print: that job fails with the reason, the daemon stays
+    up, and when the printer is back the next job prints."""
+    sim = SimProc("marlin", tmp_path, time_scale=0.05)
+    try:
+        d = serve_factory("--printer", sim.port, config=FAST_INBOX)
+        st, a = d.upload("/api/jobs", "lost.gcode", _slow_gcode(400))
+        assert st == 201
+        d.wait_job(lambda js: js[0]["id"] == a["id"] and js[0]["state"] == "printing")
+        st, b = d.upload("/api/jobs", "after.gcode", b"G28\nG1 X5 Y5 F3000\n")
+        sim.wait_for(lambda recs: sum(r["cmd"].startswith("G1 X") for r in recs) >= 3,
+                     timeout=30)
+    finally:
+        sim.kill()  # the printer goes away (the pty closes)
+    jobs = d.wait_job(lambda js: any(j["id"] == a["id"] and j["state"] == "failed"
+                                     for j in js))
+    lost = next(j for j in jobs if j["id"] == a["id"])
+    assert lost["reason"], lost
+    assert next(j for j in jobs if j["id"] == b["id"])["state"] == "ready"
+    assert d.request("GET", "/api/status")[0] == 200 and d.proc.poll() is None
+    with SimProc("marlin", tmp_path) as back:  # same link path: the printer is back
+        assert back.port == sim.port
+        d.wait_job(lambda js: any(j["id"] == b["id"] and j["state"] == "done" for j in js),
+                   timeout=60)
+        assert "G1 X5 Y5 F3000" in back.commands()
