@@ -42,3 +42,15 @@ def test_unopenable_port_exit_1(tmp_path: Path) -> None:
     write_job(tmp_path / "p.gcode", 10)
     r = run_camber("print", str(tmp_path / "p.gcode"), "--port", str(tmp_path / "nope"))
     assert r.returncode == 1 and "cannot open" in r.stderr
+
+
+def test_print_slices_an_stl_first(sim_factory, tmp_path: Path) -> None:  # noqa: F811
+    import trimesh
+
+    trimesh.creation.box(extents=(10, 10, 2)).export(tmp_path / "cube.stl")
+    sim = sim_factory("marlin")
+    r = run_camber("print", str(tmp_path / "cube.stl"), "--port", sim.port, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("done: ")
+    cmds = sim.commands()
+    assert any(c.startswith("G1 ") and " E" in c for c in cmds)  # it extruded
