@@ -61,7 +61,6 @@ class StreamOptions:
     lift_mm: float = 5.0
     lift_feed: float = 600.0
     z_max: float = 250.0
-    max_probes: int = 3
 
 
 @dataclass
