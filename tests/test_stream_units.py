@@ -209,3 +209,27 @@ def test_reset_and_fatal_fail_job_and_send_only_heaters_off() -> None:
         assert out.startswith(b"M104 S0\nM140 S0\n")
         assert b"G1" not in out and b"G28" not in out
         assert s.job is not None and s.job.final == "failed" and word in s.job.reason
+
+
+def test_polls_m105_without_autoreport_and_interleaves_console() -> None:
+    s = MarlinStreamer(StreamOptions(temp_interval=2.0))
+    s.connected(0.0)
+    s.take_output()
+    s.receive("ok", 0.01)
+    s.take_output()
+    s.receive("ok", 0.02)  # M115 answered, no AUTOREPORT_TEMP capability
+    assert s.state == "idle" and s.take_output() == b""
+    s.tick(3.0)
+    assert [c for _, c in _sent(s.take_output())] == ["M105"]  # type: ignore[misc]
+    s.receive("ok T:25.0 /0.0 B:24.0 /0.0 @:0 B@:0", 3.01)
+    assert s.temps["hotend"] == (25.0, 0.0)
+    _job(s, [f"G1 X{i}.5 Y{i}.5" for i in range(40)], now=3.1)
+    s.take_output()
+    s.console("M114 ; where", 3.1)
+    s.receive("ok", 3.11)  # frees room: the console line goes first, then the job goes on
+    nxt = _sent(s.take_output())
+    assert nxt[0][1] == "M114"  # type: ignore[index]
+    events = s.take_events()
+    s.receive("X:1.50 Y:1.50 Z:0.00 E:0.00 Count X:120 Y:120 Z:0", 3.12)
+    assert any(k == "console" and d["line"].startswith("X:") for k, d in s.take_events())
+    assert s.position[:2] == [1.5, 1.5] and events is not None
