@@ -549,7 +549,7 @@ class MarlinStreamer:
 
     def next_deadline(self, now: float) -> float:
         """When :meth:`tick` should run next at the latest (s, caller's clock)."""
-        return now + min(0.05, self.probe_delay() / 2)
+        return now + min(0.05, max(0.01, self.probe_delay() / 2))
 
     # ------------------------------------------------------------------ requests
 
