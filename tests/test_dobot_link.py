@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import re
 import struct
+import time
 from pathlib import Path
 
 import pytest
@@ -122,3 +123,29 @@ def test_alarm_fails_job_with_its_meaning(sim_factory, tmp_path: Path) -> None: 
     finally:
         p.disconnect()
     assert out.state == "failed" and "alarm" in out.reason and "reach" in out.reason, out.reason
+
+
+def test_pause_resume_cancel(sim_factory, tmp_path: Path) -> None:  # noqa: F811
+    sim = sim_factory("dobot", time_scale=0.2)
+    _job(tmp_path / "np.gcode", 400)
+    p = Printer(sim.port, PROFILE)
+    p.connect(timeout=10)
+    try:
+        p.start_job(tmp_path / "np.gcode", "np")
+        sim.wait_for(lambda r: len(r) > 20, timeout=20)
+        p.pause()
+        time.sleep(0.6)
+        n = len(sim.records())
+        time.sleep(0.6)
+        assert len(sim.records()) == n and p.status().state == "paused"
+        p.resume()
+        sim.wait_for(lambda r: len(r) > n + 10, timeout=20)
+        p.cancel()
+        out = p.wait_job(10)
+        assert out.state == "cancelled"
+        time.sleep(0.5)
+        n_after = len(sim.records())
+        time.sleep(0.5)
+        assert len(sim.records()) == n_after < 400  # the queue was stopped
+    finally:
+        p.disconnect()
