@@ -245,10 +245,14 @@ class DobotMachine:
         ev, self._events = self._events, []
         return ev
 
-    def start_job(self, name: str, path: Path, now: float) -> None:
+    def prepare_job(self, path: Path) -> tuple[Path, int, int, dict[str, int]]:
+        """Translate the whole file once (CamberError for what cannot be expressed)."""
+        return (path, *check(path, self.profile))
+
+    def start_job(self, name: str, prepared: Any, now: float) -> None:
         if self.state != "idle":
             raise RuntimeError(f"printer is {self.state}, not idle")
-        total, n_ops, skipped = check(path, self.profile)
+        path, total, n_ops, skipped = prepared
         if skipped:
             self._emit("log", level="warning", text="skipped (no equivalent on the stock "
                        f"firmware): {', '.join(f'{k} x{v}' for k, v in sorted(skipped.items()))}")

@@ -20,7 +20,7 @@ from typing import Any, Protocol
 
 from camber.slicer.profile import Profile
 
-from .errors import CamberError, RunFailed
+from .errors import RunFailed
 from .jobfile import JobFile, Progress
 from .protocol.marlin import LineSplitter
 from .streamer import MarlinStreamer, StreamOptions
@@ -78,7 +78,8 @@ class LinkMachine(Protocol):
     def next_deadline(self, now: float) -> float: ...
     def take_output(self) -> bytes: ...
     def take_events(self) -> list[tuple[str, dict[str, Any]]]: ...
-    def start_job(self, name: str, path: Path, now: float) -> None: ...
+    def prepare_job(self, path: Path) -> Any: ...
+    def start_job(self, name: str, prepared: Any, now: float) -> None: ...
     def pause(self, now: float) -> None: ...
     def resume(self, now: float) -> None: ...
     def cancel(self, now: float) -> None: ...
@@ -132,8 +133,12 @@ class MarlinMachine:
     def take_events(self) -> list[tuple[str, dict[str, Any]]]:
         return self.s.take_events()
 
-    def start_job(self, name: str, path: Path, now: float) -> None:
-        job = JobFile(path)
+    def prepare_job(self, path: Path) -> JobFile:
+        """Scan the file (CamberError for bad input); no state is touched."""
+        return JobFile(path)
+
+    def start_job(self, name: str, prepared: Any, now: float) -> None:
+        job: JobFile = prepared
         lines: Any = job.commands()
         self.s.start_job(name, lines, Progress(job.info.commands, job.info.estimated_s),
                          job.info.layer_count, now)
@@ -313,15 +318,15 @@ class Printer:
         """Start streaming a G-code file; returns once the file is checked and the first lines
         are on their way. CamberError for a bad file, RunFailed if the printer is not idle."""
         path = Path(gcode_path)
+        if self.m.state != "idle":
+            raise RunFailed(f"printer is {self.m.state}, not idle", self.port)
+        prepared = self.m.prepare_job(path)  # reads the whole file once: outside the lock
         with self._lock:
             if self.m.state != "idle":
                 raise RunFailed(f"printer is {self.m.state}, not idle", self.port)
             self._outcome = None
             self._job_done.clear()
-            try:
-                self.m.start_job(name or path.name, path, time.monotonic())
-            except CamberError:
-                raise
+            self.m.start_job(name or path.name, prepared, time.monotonic())
             self._job_active = True
             self._flush()
         self._dispatch()
