@@ -47,9 +47,10 @@ def test_clean_job_arrives_exactly(sim_factory, tmp_path: Path) -> None:  # noqa
     assert last["layer_count"] == 6 and last["lines_total"] == len(job)
 
 
+@pytest.mark.timeout(900)
 def test_faulty_link_delivers_every_command_once_in_order(sim_factory, tmp_path: Path) -> None:  # noqa: F811
     """corrupt 1% of bytes both ways, drop 0.5% of oks, busy storms, Resend without ok."""
-    n = int(os.environ.get("CAMBER_FAULT_LINES", "30000"))  # 100000 for the full run
+    n = int(os.environ.get("CAMBER_FAULT_LINES", "100000"))  # the issue's 100,000-line job
     sim = sim_factory("marlin", args=["--faults", FAULTS, "--seed", "11"])
     job = write_job(tmp_path / "big.gcode", n, seed=5)
     p = _printer(sim.port)
