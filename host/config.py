@@ -13,11 +13,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .errors import CamberError
 from .profiles import format_validation_error
+from .yamlfile import read_yaml
 
 DEFAULT_DATA = "camber-data"
 DEFAULT_LISTEN = "127.0.0.1:8765"
@@ -140,19 +140,7 @@ def load(path: str | Path | None) -> DaemonConfig:
         return DaemonConfig()
     p = Path(path).expanduser()
     shown = str(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CamberError("no such file", shown) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise CamberError(f"cannot read: {err.__class__.__name__}", shown) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise CamberError(f"not valid YAML{where}", shown) from None
-    return parse(data, shown, base=p.resolve().parent)
+    return parse(read_yaml(p, shown), shown, base=p.resolve().parent)
 
 
 def apply_overrides(cfg: DaemonConfig, *, printer: str | None = None, baud: int | None = None,

@@ -11,12 +11,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import ValidationError
 
 from camber.slicer.profile import Profile
 
 from .errors import CamberError
+from .yamlfile import read_yaml
 
 DEFAULT_PROFILE = "marlin-generic"
 
@@ -87,16 +87,4 @@ def parse(data: Any, shown: str) -> Profile:
 def load(name_or_path: str | Path = DEFAULT_PROFILE) -> Profile:
     """Load and validate a profile by name or path."""
     path, shown = resolve(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CamberError("no such file", shown) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise CamberError(f"cannot read: {err.__class__.__name__}", shown) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise CamberError(f"not valid YAML{where}", shown) from None
-    return parse(data, shown)
+    return parse(read_yaml(path, shown), shown)

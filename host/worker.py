@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .errors import CamberError
+from .yamlfile import read_yaml
 
 log = logging.getLogger("camber.worker")
 
@@ -77,17 +77,7 @@ def validate_settings(data: Any, shown: str) -> dict[str, Any]:
 def read_sidecar(path: Path, shown: str | None = None) -> dict[str, Any]:
     """Read and validate a part.yaml (yaml.safe_load); CamberError with one line otherwise."""
     shown = shown or path.name
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise CamberError(f"cannot read: {err.__class__.__name__}", shown) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise CamberError(f"not valid YAML{where}", shown) from None
-    return validate_settings(data, shown)
+    return validate_settings(read_yaml(path, shown), shown)
 
 
 @dataclass
