@@ -33,16 +33,11 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Slice and check; returns 0 (printable) or 3 (not printable)."""
-    from camber.slicer.pipeline import slice_model, validate
-    from camber.slicer.surfaces import parse_surface
+    from camber.slicer.pipeline import slice_model
 
-    from .. import profiles
-    from .slice import settings_from
+    from .slice import profile_and_settings
 
-    profile = profiles.load(args.profile)
-    settings = settings_from(args)
-    parse_surface(settings.surface)
-    validate(settings, profile)
+    profile, settings = profile_and_settings(args)
     result = slice_model(args.model, profile, settings)
     report = result.report
     summary = dict(report.summary)

@@ -30,17 +30,12 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Slice, check and draw; returns the exit code."""
-    from camber.slicer.pipeline import slice_model, validate
+    from camber.slicer.pipeline import slice_model
     from camber.slicer.plan import render_plan
-    from camber.slicer.surfaces import parse_surface
 
-    from .. import profiles
-    from .slice import _check_writable, settings_from
+    from .slice import _check_writable, profile_and_settings
 
-    profile = profiles.load(args.profile)
-    settings = settings_from(args)
-    parse_surface(settings.surface)
-    validate(settings, profile)
+    profile, settings = profile_and_settings(args)
     _check_writable(args.output, "picture")
     if args.layer is not None and args.layer < 0:
         from ..errors import CamberError

@@ -99,9 +99,10 @@ def settings_from(args: argparse.Namespace) -> Any:
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    """Slice, check, write; returns the exit code."""
-    from camber.slicer.pipeline import slice_model, validate, write_gcode
+def profile_and_settings(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The profile and validated SliceSettings of a slicing command (`slice`, `check`, `plan`);
+    bad values raise the one-line input errors before any work starts."""
+    from camber.slicer.pipeline import validate
     from camber.slicer.surfaces import parse_surface
 
     from .. import profiles
@@ -110,6 +111,14 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from(args)
     parse_surface(settings.surface)
     validate(settings, profile)
+    return profile, settings
+
+
+def run(args: argparse.Namespace) -> int:
+    """Slice, check, write; returns the exit code."""
+    from camber.slicer.pipeline import slice_model, write_gcode
+
+    profile, settings = profile_and_settings(args)
     _check_writable(args.output, "G-code")
     if args.stats:
         _check_writable(args.stats, "statistics")
