@@ -107,4 +107,8 @@ class Tracker:
 
     def _relative_z(self, dz: float, feed: float) -> list[str]:
         move = f"G1 Z{dz:g} F{feed:g}"
-        return [move] if not self.absolute else ["G91", move, "G90"]
+        if not self.absolute:
+            return [move]
+        # Marlin's G90 sets E absolute too: put back a relative E mode (M83) the job had.
+        restore = ["G90"] if self.absolute_e else ["G90", "M83"]
+        return ["G91", move, *restore]

@@ -149,6 +149,31 @@ def test_pause_resume_and_cancel(sim_factory, tmp_path: Path) -> None:  # noqa: 
         p.disconnect()
 
 
+def test_pause_resume_keeps_relative_e(sim_factory, tmp_path: Path) -> None:  # noqa: F811
+    """The pause lift (G91 .. G90) must not leave E absolute: Marlin's G90 resets M83."""
+    sim = sim_factory("marlin", baud=115200, time_scale=0.02)
+    write_job(tmp_path / "j.gcode", 400)  # G90, M83: relative E
+    p = _printer(sim.port)
+    try:
+        p.start_job(tmp_path / "j.gcode", "j")
+        sim.wait_for(lambda r: len(r) > 100, timeout=20)
+        p.pause()
+        time.sleep(0.3)
+        p.resume()
+        out = p.wait_job(60)
+    finally:
+        p.disconnect()
+    assert out.state == "done", out.reason
+    recs = sim.records()
+    lower = max(i for i, r in enumerate(recs) if r["cmd"].startswith("G1 Z-"))
+    after = [(i, r) for i, r in enumerate(recs) if i > lower and " E" in r["cmd"]]
+    assert len(after) > 100
+    for i, r in after:
+        de = float(r["cmd"].split(" E")[1].split()[0])
+        assert r["e"] == pytest.approx(recs[i - 1]["e"] + de, abs=1e-4), (recs[i - 1], r)
+    assert recs[-1]["e"] > recs[lower]["e"] + 1.0  # e kept growing after the resume
+
+
 def test_console_and_emergency_stop(sim_factory, tmp_path: Path) -> None:  # noqa: F811
     sim = sim_factory("marlin")
     events: list[PrinterEvent] = []

@@ -100,6 +100,17 @@ def test_tracker_lift_lower_keeps_mode_and_feed() -> None:
     assert t.filament_mm == pytest.approx(0.5)
 
 
+def test_tracker_lift_lower_restores_relative_e() -> None:
+    """Marlin's G90 makes E absolute again: a job in M83 gets its M83 back after the lift."""
+    t = Tracker()
+    for c in ("G90", "M83", "G1 X10 Y10 Z10 F3000", "G1 X11 E0.5"):
+        t.feed_line(c)
+    assert t.lift(5, 250, 600) == ["G91", "G1 Z5 F600", "G90", "M83"]
+    assert t.lower(600) == ["G91", "G1 Z-5 F600", "G90", "M83", "G1 F3000"]
+    t.feed_line("G91")  # relative XYZ: no mode change at all
+    assert t.lift(5, 250, 600) == ["G1 Z5 F600"]
+
+
 # ---------------------------------------------------------------------------------------------
 # the streamer, scripted
 
