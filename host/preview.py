@@ -1,5 +1,6 @@
-"""Layer previews read back from a G-code file: the extrusion polylines of one `;LAYER:K`
-section, as 3-D points (mm), for `GET /api/jobs/{id}/preview?layer=K`.
+"""Layer previews read back from a G-code file: the extrusion polylines of one layer section
+(`;LAYER:K`, or PrusaSlicer's `;LAYER_CHANGE`), as 3-D points (mm), for
+`GET /api/jobs/{id}/preview?layer=K`.
 
 One pass indexes the file (byte offset of each layer and the machine state there: position,
 absolute or relative moves and extrusion), so a preview reads only its own layer. The index is
@@ -13,6 +14,8 @@ import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
+
+from .jobfile import _LAYER_RE  # the streamer's layer mark: one parser for both
 
 _WORD = re.compile(r"([A-Za-z])([-+]?(?:\d+\.?\d*|\.\d+))")
 MAX_POINTS = 50_000  # per layer returned; denser layers are thinned evenly
@@ -83,8 +86,23 @@ def _step(state: _State, line: str) -> tuple[_State, bool]:
     return replace(state, x=x, y=y, z=z, e=e), extruding
 
 
+def layer_mark(line: str, previous: int) -> int | None:
+    """The layer number a comment line starts, read as the streamer reads it
+    (host/jobfile.py: `;LAYER:<k>` from Cura and camber, `;LAYER_CHANGE` from PrusaSlicer, which
+    counts on from `previous`), or None for any other line."""
+    if not line.startswith(";"):
+        return None
+    m = _LAYER_RE.match(line)
+    if m:
+        return int(m.group(1))
+    if line.startswith(";LAYER_CHANGE"):
+        return previous + 1
+    return None
+
+
 def index(path: str | Path) -> LayerIndex:
-    """Index the `;LAYER:` sections of a G-code file (cached while the file is unchanged)."""
+    """Index the layer sections of a G-code file (`;LAYER:K` or `;LAYER_CHANGE` marks; cached
+    while the file is unchanged)."""
     p = Path(path)
     st = p.stat()
     key = (str(p), st.st_size, st.st_mtime_ns)
@@ -97,11 +115,8 @@ def index(path: str | Path) -> LayerIndex:
     with p.open("rb") as f:
         for raw in f:
             line = raw.decode("ascii", "replace")
-            if line.startswith(";LAYER:"):
-                try:
-                    number = int(line[7:].split()[0])
-                except (ValueError, IndexError):
-                    number = len(layers)
+            number = layer_mark(line, layers[-1].number if layers else -1)
+            if number is not None:
                 layers.append(_Layer(number, offset, state))
             else:
                 state, _ = _step(state, line)

@@ -30,7 +30,6 @@ from .yamlfile import read_yaml
 
 log = logging.getLogger("camber.worker")
 
-MAX_LINE = 95  # Marlin's MAX_CMD_SIZE is 96 with the terminator
 _PRINTABLE = re.compile(r"[\x20-\x7e\t]*")
 
 
@@ -93,10 +92,11 @@ class Prepared:
 
 
 def check_gcode(path: Path) -> Prepared:
-    """Check a G-code file can be streamed as is: text, lines short enough, some commands."""
-    commands = 0
-    layers = 0
-    est: float | None = None
+    """Check a G-code file can be streamed as is, with the streamer's own rules
+    (:func:`camber.host.jobfile.scan`: line length, `*`, layer marks, time estimate), and that it
+    is G-code text: ASCII, no control characters, every command a G/M/T word."""
+    from .jobfile import scan
+
     try:
         with path.open("rb") as f:
             for number, raw in enumerate(f, start=1):
@@ -105,32 +105,26 @@ def check_gcode(path: Path) -> Prepared:
                 except UnicodeDecodeError:
                     return Prepared(False, reason=f"line {number}: not G-code text "
                                                   "(bytes that are not ASCII)")
-                if line.startswith(";LAYER:"):
-                    layers += 1
-                if line.startswith(";ESTIMATED_TIME_S:") or line.startswith(";TIME:"):
-                    with contextlib.suppress(ValueError):
-                        est = float(line.split(":", 1)[1])
                 cmd = line.split(";", 1)[0].strip()
                 if not cmd:
                     continue
                 if not _PRINTABLE.fullmatch(cmd):
                     return Prepared(False, reason=f"line {number}: control characters in a "
                                                   "command")
-                if len(cmd) > MAX_LINE - 12:  # room for N<n> and *<checksum>
-                    return Prepared(False, reason=f"line {number}: command longer than "
-                                                  f"{MAX_LINE - 12} characters")
                 if not re.match(r"[GMTgmt]\d", cmd):
                     return Prepared(False, reason=f"line {number}: not a G-code command: "
                                                   f"{cmd[:30]!r}")
-                commands += 1
+        info = scan(path)  # what the printer will check again when it streams the file
     except OSError as err:
         return Prepared(False, reason=f"cannot read: {err}")
-    if commands == 0:
+    except CamberError as err:
+        return Prepared(False, reason=err.problem)
+    if info.commands == 0:
         return Prepared(False, reason="no G-code commands in the file")
-    stats: dict[str, Any] = {"commands": commands, "layers": layers}
-    if est is not None:
-        stats["est_time_s"] = est
-    return Prepared(True, gcode=str(path), stats=stats, layer_count=layers or None)
+    stats: dict[str, Any] = {"commands": info.commands, "layers": info.layer_count}
+    if info.estimated_s is not None:
+        stats["est_time_s"] = info.estimated_s
+    return Prepared(True, gcode=str(path), stats=stats, layer_count=info.layer_count or None)
 
 
 def jsonable(data: dict[str, Any]) -> dict[str, Any]:
@@ -172,8 +166,9 @@ def slice_and_check(model: Path, out: Path, settings: dict[str, Any],
 
     try:
         prof = profiles.load(printer_profile)
-        if settings.get("profile"):
-            wanted = profiles.load(settings["profile"])
+        if settings.get("profile") and settings["profile"] != printer_profile:
+            # a shipped name (see profile_problem), read from the shipped folder only
+            wanted = profiles.load(profiles.shipped_dir() / f"{settings['profile']}.yaml")
             if wanted.name != prof.name:
                 return Prepared(False, reason=f"profile {settings['profile']!r} is not the "
                                               f"printer's profile {prof.name!r}")
@@ -193,16 +188,35 @@ def slice_and_check(model: Path, out: Path, settings: dict[str, Any],
         return Prepared(False, reason=str(err))
     except MemoryError:
         return Prepared(False, reason="the model is too large to slice (out of memory)")
-    from .preview import index
+    layers = stats.get("layers")  # the writer puts one `;LAYER:` mark per layer it sliced
+    return Prepared(True, gcode=str(out), stats=stats,
+                    layer_count=int(layers) if layers else None)
 
-    marks = len(index(out).layers)  # what the printer and the preview count: `;LAYER:` marks
-    return Prepared(True, gcode=str(out), stats=stats, layer_count=marks or None)
+
+def profile_problem(settings: dict[str, Any], printer_profile: str) -> str | None:
+    """Why a job's `profile` setting is refused, or None. A job may name a shipped profile or
+    the daemon's own configured one, never a path: a name from an upload or a part.yaml must not
+    make the daemon read (and echo errors from) an arbitrary file on the host."""
+    from . import profiles
+
+    wanted = settings.get("profile")
+    if wanted is None or wanted == printer_profile:
+        return None
+    known = profiles.shipped_names()
+    if isinstance(wanted, str) and wanted in known:
+        return None
+    shown = wanted if isinstance(wanted, str) and len(wanted) <= 60 else "(too long)"
+    return (f"profile {shown!r} is not a shipped profile name (known: {', '.join(known)}); "
+            "paths are not accepted in job settings")
 
 
 def prepare(kind: str, path: str, out: str, settings: dict[str, Any],
             printer_profile: str) -> Prepared:
     """The worker's entry point: `kind` is "model" or "gcode". Never raises for bad input."""
     try:
+        problem = profile_problem(settings, printer_profile)
+        if problem is not None:
+            return Prepared(False, reason=problem)
         if kind == "gcode":
             result = check_gcode(Path(path))
         elif kind == "model":

@@ -61,6 +61,54 @@ def test_check_gcode(tmp_path: Path) -> None:
         assert not r.ok and expect in r.reason, (data, r.reason)
 
 
+def test_check_gcode_uses_the_streamers_rules(tmp_path: Path) -> None:
+    """A command the printer would refuse when streaming (83 characters, or a `*` that would
+    read as a checksum) fails at preparation with the streamer's reason, not at print time; a
+    PrusaSlicer file's `;LAYER_CHANGE` marks count as layers, as the streamer counts them."""
+    from camber.host.jobfile import scan
+
+    for cmd, expect in (("G1 X" + "1" * 79, "command of 83 characters is longer than"),
+                        ("M117 a*b", "'*' inside a command")):
+        bad = tmp_path / "bad.gcode"
+        bad.write_text(f"G28\n;LAYER:0\n{cmd}\nG1 X1\n")
+        with pytest.raises(CamberError):
+            scan(bad)
+        r = check_gcode(bad)
+        assert not r.ok and r.reason.startswith("line 3: ") and expect in r.reason, r.reason
+        assert "\n" not in r.reason
+    fits = tmp_path / "fits.gcode"
+    fits.write_text("G1 X" + "1" * 78 + "\n")  # 82 characters: what the streamer sends
+    assert check_gcode(fits).ok and scan(fits).commands == 1
+    prusa = tmp_path / "prusa.gcode"
+    prusa.write_text("G28\n;LAYER_CHANGE\nG1 Z0.2\n;LAYER_CHANGE\nG1 Z0.4\n")
+    r = check_gcode(prusa)
+    assert r.ok and r.layer_count == 2 == scan(prusa).layer_count
+
+
+def test_profile_setting_names_only(tmp_path: Path) -> None:
+    """A job's `profile` must be a shipped profile name or the daemon's own one: a path (which
+    would make the daemon read any YAML on the host and echo its errors) fails that job."""
+    from camber.host.worker import prepare, profile_problem
+
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("password: hunter2\n")
+    g = tmp_path / "a.gcode"
+    g.write_text("G28\n")
+    for wanted in (str(secret), "/etc/x.yaml", "../../x.yaml", "x.yml", "marlin-generic/..",
+                   "", 5):
+        r = prepare("gcode", str(g), "", {"profile": wanted}, "marlin-generic")
+        assert not r.ok and "not a shipped profile name" in r.reason, (wanted, r.reason)
+        assert "hunter2" not in r.reason and "password" not in r.reason
+        assert "\n" not in r.reason
+    assert profile_problem({"profile": "ender-3"}, "marlin-generic") is None
+    assert profile_problem({}, "marlin-generic") is None
+    # the daemon's own configured profile, even when that is a path, is accepted
+    assert profile_problem({"profile": "/srv/my.yaml"}, "/srv/my.yaml") is None
+    r = prepare("model", str(tmp_path / "none.stl"), str(tmp_path / "o.gcode"),
+                {"profile": str(secret)}, "marlin-generic")
+    assert not r.ok and "not a shipped profile name" in r.reason
+
+
 async def test_worker_process_runs_checks(tmp_path: Path) -> None:
     g = tmp_path / "a.gcode"
     g.write_text("G28\nG1 X1\n")
