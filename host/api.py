@@ -26,7 +26,7 @@ from aiohttp.http_exceptions import HttpProcessingError
 
 from .errors import CamberError
 from .inbox import GCODE_SUFFIXES, MODEL_SUFFIXES, unique_path
-from .jobs import JobStoreError
+from .jobs import JobStoreError, NoSuchJob
 
 if TYPE_CHECKING:
     from .daemon import Daemon
@@ -73,6 +73,8 @@ async def _auth(request: web.Request, handler: Any) -> web.StreamResponse:
         return response
     except web.HTTPException:
         raise
+    except NoSuchJob as err:
+        return _error(404, str(err))
     except (CamberError, JobStoreError) as err:
         return _error(409 if isinstance(err, JobStoreError) else 400, str(err))
     except Exception as err:  # a bug answers 500 with a reason; the daemon goes on

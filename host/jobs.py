@@ -96,6 +96,10 @@ class JobStoreError(Exception):
     """A request the store refuses (unknown job, cancel of a finished job, ...)."""
 
 
+class NoSuchJob(JobStoreError):
+    """No job has that id (the API answers 404, not 409)."""
+
+
 def _row_to_job(row: sqlite3.Row) -> Job:
     d = dict(row)
     d["settings"] = json.loads(d["settings"] or "{}")
@@ -127,7 +131,7 @@ class JobStore:
         """One job; JobStoreError when there is none with that id."""
         row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
         if row is None:
-            raise JobStoreError(f"no job {job_id}")
+            raise NoSuchJob(f"no job {job_id}")
         return _row_to_job(row)
 
     def all_jobs(self, states: tuple[str, ...] | None = None) -> list[Job]:

@@ -123,7 +123,9 @@ def test_jobs_status_move_cancel_preview(daemon: Serve, tmp_path: Path) -> None:
     assert jobs[ids[1]]["state"] == "cancelled"
     st, body = daemon.request("POST", f"/api/jobs/{ids[1]}/cancel")
     assert st == 409 and "cancelled" in body["error"]
-    assert daemon.request("POST", "/api/jobs/999/cancel")[0] == 409
+    st, body = daemon.request("POST", "/api/jobs/999/cancel")
+    assert st == 404 and "no job 999" in body["error"]
+    assert daemon.request("POST", "/api/jobs/999/move", {"position": 0})[0] == 404
     # preview from the sliced G-code
     st, prev = daemon.request("GET", f"/api/jobs/{ids[0]}/preview?layer=1")
     assert st == 200 and prev["layer"] == 1 and prev["layer_count"] == jobs[ids[0]]["layer_count"]
@@ -134,6 +136,57 @@ def test_jobs_status_move_cancel_preview(daemon: Serve, tmp_path: Path) -> None:
     assert daemon.request("GET", "/api/jobs/999/preview?layer=0")[0] == 404
     assert daemon.request("GET", f"/api/jobs/{ids[0]}/preview?layer=x")[0] == 400
     assert daemon.request("POST", "/api/printer/fly")[0] == 404
+
+
+def test_prepare_refuses_what_printing_would(daemon: Serve, tmp_path: Path) -> None:
+    """Preparation applies the streamer's rules and refuses a profile path, each failing its own
+    job with a one-line reason while the good jobs next to them get ready: an 83-character
+    command (the printer would refuse it at print time), a `profile` that is a path (upload
+    settings or an inbox part.yaml: the daemon must not read any YAML on the host). A
+    PrusaSlicer file's `;LAYER_CHANGE` layers are the daemon's and the preview's layer count."""
+    from test_daemon_e2e import drop
+
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("password: hunter2\n")
+    stl = box_stl(tmp_path / "p.stl").read_bytes()
+    prusa = (b"G28\nM83\n;LAYER_CHANGE\nG1 Z0.2 F600\nG1 X10 Y10 F6000\nG1 X20 Y10 E0.5\n"
+             b";LAYER_CHANGE\nG1 Z0.4\nG1 X20 Y20 E0.5\n;LAYER_CHANGE\nG1 Z0.6\n"
+             b"G1 X10 Y20 E0.5\n")
+    ids = {}
+    for name, content, settings in (
+            ("long.gcode", b"G28\nG1 X" + b"1" * 79 + b"\n", None),
+            ("etc.stl", stl, {"profile": "/etc/x.yaml"}),
+            ("secret.stl", stl, {"profile": str(secret)}),
+            ("prusa.gcode", prusa, None),
+            ("named.stl", stl, {"profile": "marlin-generic", "perimeters": 1})):
+        fields = {"settings": json.dumps(settings)} if settings else {}
+        st, body = daemon.upload("/api/jobs", name, content, fields=fields)
+        assert st == 201, body
+        ids[name] = body["id"]
+    drop(daemon.inbox, "climb.stl", stl)
+    drop(daemon.inbox, "climb.yaml", b"profile: ../../x.yaml\n")
+
+    def settled(js: list[dict[str, Any]]) -> bool:
+        names = {j["name"]: j["state"] for j in js}
+        return ({*ids, "climb.stl"} <= set(names)
+                and all(names[n] in ("ready", "failed") for n in (*ids, "climb.stl")))
+
+    jobs = {j["name"]: j for j in daemon.wait_job(settled, timeout=120)}
+    reasons = {"long.gcode": "line 2: command of 83 characters is longer than",
+               "etc.stl": "'/etc/x.yaml' is not a shipped profile name",
+               "secret.stl": "is not a shipped profile name",
+               "climb.stl": "'../../x.yaml' is not a shipped profile name"}
+    for name, part in reasons.items():
+        assert jobs[name]["state"] == "failed", (name, jobs[name])
+        assert part in jobs[name]["reason"] and "\n" not in jobs[name]["reason"], jobs[name]
+        assert "hunter2" not in jobs[name]["reason"] and "password" not in jobs[name]["reason"]
+    for name in ("prusa.gcode", "named.stl"):
+        assert jobs[name]["state"] == "ready", jobs[name]
+    assert jobs["prusa.gcode"]["layer_count"] == 3
+    st, prev = daemon.request("GET", f"/api/jobs/{ids['prusa.gcode']}/preview?layer=1")
+    assert st == 200 and prev["layer_count"] == 3
+    assert prev["paths"] == [[[20.0, 10.0, 0.4], [20.0, 20.0, 0.4]]]
+    assert jobs["named.stl"]["layer_count"] == jobs["named.stl"]["stats"]["layers"]
 
 
 def _slow_gcode(moves: int) -> bytes:
