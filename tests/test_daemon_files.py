@@ -39,3 +39,27 @@ def test_cleanup_old_job_files(tmp_path: Path) -> None:
         assert d.store.get(c.id).state == "queued"
     finally:
         d.store.close()
+
+
+def test_cli_lookup_of_url_and_key_shared_and_robust(tmp_path: Path) -> None:
+    """`camber jobs` and `camber dashboard` read the daemon's URL and key from its data folder
+    with one function: a damaged daemon.json or api-key is "not found", never a traceback."""
+    import subprocess
+    import sys
+
+    from camber.host.commands.dashboard import from_data_folder
+    from camber.host.daemon import INFO_NAME, KEY_NAME
+
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / INFO_NAME).write_text('{"api": "http://127.0.0.1:1", "pid": 1}')
+    (data / KEY_NAME).write_text("k3y\n")
+    assert from_data_folder(data) == ("http://127.0.0.1:1", "k3y")
+    (data / INFO_NAME).write_text("[1, 2]")  # valid JSON, not the daemon's
+    (data / KEY_NAME).unlink()
+    (data / KEY_NAME).mkdir()  # unreadable as a file
+    assert from_data_folder(data) == (None, None)
+    r = subprocess.run([sys.executable, "-m", "camber.host.cli", "jobs", "--data", str(data)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and "no job database here" in r.stderr

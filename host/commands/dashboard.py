@@ -35,7 +35,8 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
 
 
 def from_data_folder(folder: Path) -> tuple[str | None, str | None]:
-    """(url, key) as a local daemon left them in its data folder (None where missing)."""
+    """(url, key) as a local daemon left them in its data folder (None where missing or
+    unreadable): the one lookup `camber dashboard` and `camber jobs` share."""
     from ..daemon import INFO_NAME, KEY_NAME
 
     url = key = None

@@ -107,18 +107,15 @@ def _when(t: Any) -> str:
 
 
 def _jobs(args: argparse.Namespace) -> int:
-    from ..daemon import INFO_NAME, KEY_NAME
+    from .dashboard import from_data_folder
 
     data = Path(args.data).expanduser().resolve()
     url = f"http://{args.api}" if args.api and "://" not in args.api else args.api
-    if url is None and (data / INFO_NAME).is_file():
-        try:
-            url = json.loads((data / INFO_NAME).read_text(encoding="utf-8")).get("api")
-        except ValueError:
-            url = None
     key = args.key
-    if key is None and (data / KEY_NAME).is_file():
-        key = (data / KEY_NAME).read_text(encoding="utf-8").strip()
+    if url is None or key is None:
+        found_url, found_key = from_data_folder(data)
+        url = url or found_url
+        key = key or found_key
     if args.add or args.cancel:
         if not url:
             raise CamberError("no running daemon found (give --api or --data)", data)
