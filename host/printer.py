@@ -203,6 +203,9 @@ class Printer:
         self._job_done = threading.Event()
         self._job_active = False
         self._last_reason = ""
+        self._starting = False           # start_job is reading the file (outside the lock)
+        self._start_request: str | None = None   # "cancel" or "pause" asked for meanwhile
+        self._extra_events: list[tuple[str, dict[str, Any]]] = []   # the printer's own
 
     # ------------------------------------------------------------------ connection
 
@@ -299,6 +302,9 @@ class Printer:
     def _dispatch(self) -> None:
         with self._lock:
             events = self.m.take_events()
+            if self._extra_events:
+                events += self._extra_events
+                self._extra_events = []
         for kind, data in events:
             if kind == "state":
                 self._last_reason = data.get("reason", "") or self._last_reason
@@ -318,17 +324,36 @@ class Printer:
         """Start streaming a G-code file; returns once the file is checked and the first lines
         are on their way. CamberError for a bad file, RunFailed if the printer is not idle."""
         path = Path(gcode_path)
-        if self.m.state != "idle":
-            raise RunFailed(f"printer is {self.m.state}, not idle", self.port)
-        prepared = self.m.prepare_job(path)  # reads the whole file once: outside the lock
         with self._lock:
+            if self.m.state != "idle" or self._starting:
+                raise RunFailed(f"printer is {'starting a job' if self._starting else self.m.state}"
+                                ", not idle", self.port)
+            self._starting = True
+            self._start_request = None
+        try:
+            prepared = self.m.prepare_job(path)  # reads the whole file once: outside the lock
+        except BaseException:
+            with self._lock:
+                self._starting = False
+            raise
+        with self._lock:
+            self._starting = False
+            request, self._start_request = self._start_request, None
             if self.m.state != "idle":
                 raise RunFailed(f"printer is {self.m.state}, not idle", self.port)
             self._outcome = None
             self._job_done.clear()
-            self.m.start_job(name or path.name, prepared, time.monotonic())
-            self._job_active = True
-            self._flush()
+            if request == "cancel":  # asked for while the file was read: nothing of it runs
+                self._extra_events.append(("job_done", {
+                    "state": "cancelled", "reason": "cancelled by request before it started",
+                    "stats": {"lines": 0}}))
+            else:
+                now = time.monotonic()
+                self.m.start_job(name or path.name, prepared, now)
+                self._job_active = True
+                if request == "pause":
+                    self.m.pause(now)
+                self._flush()
         self._dispatch()
         self._wake.set()
 
@@ -346,17 +371,33 @@ class Printer:
         self._dispatch()
         self._wake.set()
 
+    def _while_starting(self, request: str | None) -> bool:
+        """Remember a pause or cancel (None: a resume) asked for while start_job reads the
+        file; it is applied as the job starts. False when no job is starting."""
+        with self._lock:
+            if not self._starting:
+                return False
+            if request is None:
+                if self._start_request == "pause":
+                    self._start_request = None
+            elif self._start_request != "cancel":
+                self._start_request = request
+            return True
+
     def pause(self) -> None:
         """Stop feeding the job and lift the head."""
-        self._request(self.m.pause)
+        if not self._while_starting("pause"):
+            self._request(self.m.pause)
 
     def resume(self) -> None:
         """Lower the head and go on."""
-        self._request(self.m.resume)
+        if not self._while_starting(None):
+            self._request(self.m.resume)
 
     def cancel(self) -> None:
         """End the job: heaters off, head lifted; the outcome is "cancelled"."""
-        self._request(self.m.cancel)
+        if not self._while_starting("cancel"):
+            self._request(self.m.cancel)
 
     def emergency_stop(self) -> None:
         """M112 now (or the Dobot's force stop); the job fails."""
