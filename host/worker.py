@@ -7,7 +7,8 @@ G-code path and statistics, or the reason the job cannot print. It never raises 
 process is replaced, and only that job fails).
 
 Job settings (`part.yaml`, or the API's `settings`) have the names and values of `camber slice`'s
-flags: profile, surface, layer_height (mm), perimeters, infill (fraction 0..1).
+flags: profile, surface, layer_height (mm), perimeters, infill (fraction 0..1). `profile` is a
+shipped profile's name or the daemon's own configured profile, never a path.
 """
 
 from __future__ import annotations
