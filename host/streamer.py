@@ -653,15 +653,20 @@ class MarlinStreamer:
             self._close_job("done", "")
 
     def _fail_job(self, reason: str, now: float, safe: bool) -> None:
-        """Fail the job; `safe` queues heaters-off and a lift (the board still knows where it
-        is); otherwise the caller sends heaters-off only, or nothing when the port is gone."""
+        """Fail the job; `safe` sends heaters-off and a head lift at once, unnumbered (the board
+        has not reset, so it still knows where the head is; numbered lines may be refused when
+        the failure is one of numbering); otherwise the caller sends heaters-off only, or
+        nothing when the port is gone."""
         job = self.job
         if job is None or job.final in ("done", "cancelled", "failed"):
             return
         job.pending = None
         self.host_queue.clear()
         if safe:
-            self.host_queue.extend((c, False) for c in HEATERS_OFF)
+            cmds = [*HEATERS_OFF, *self.moves.lift(self.opt.lift_mm, self.opt.z_max,
+                                                   self.opt.lift_feed)]
+            self._out.append(b"".join(mp.encode_unnumbered(c) for c in cmds))
+            self._count("bytes_sent", sum(len(c) + 1 for c in cmds))
         self._close_job("failed", reason)
 
     def _close_job(self, final: str, reason: str) -> None:

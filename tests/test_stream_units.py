@@ -222,6 +222,43 @@ def test_reset_and_fatal_fail_job_and_send_only_heaters_off() -> None:
         assert s.job is not None and s.job.final == "failed" and word in s.job.reason
 
 
+def test_numbering_and_silence_failures_send_heaters_off_and_lift_unnumbered() -> None:
+    """A failure of numbering (or a silent printer) cannot rely on numbered lines: the heaters
+    go off and the head is lifted with unnumbered commands, at once."""
+    safe = ["M104 S0", "M140 S0", "G91", "G1 Z5 F600", "G90", "M83"]
+    # the firmware keeps asking for a line the host never sent
+    s = _ready()
+    _job(s, ["G90", "M83", "G1 X1 Y1 Z1 F1200"] + [f"G1 X{i} E0.1" for i in range(50)])
+    s.take_output()
+    for _ in range(5):
+        s.receive("Resend: 9999", 0.3)
+    assert s.job is not None and s.job.final == "failed" and "9999" in s.job.reason
+    assert _sent(s.take_output())[:len(safe)] == safe  # strings: no N, no checksum
+    s.tick(0.4)
+    s.receive("ok", 0.41)
+    assert not any(isinstance(x, tuple) and x[1] in safe for x in _sent(s.take_output()))
+    # the printer stops answering
+    s = _ready()
+    _job(s, ["G90", "M83", "G1 X1 Y1 Z1 F1200"] + [f"G1 X{i} E0.1" for i in range(50)])
+    s.take_output()
+    s.tick(60.0)
+    assert s.job is not None and s.job.final == "failed" and "not responding" in s.job.reason
+    out = [x for x in _sent(s.take_output()) if x != "M105" and not (
+        isinstance(x, tuple) and x[1] == "M105")]  # the probes before giving up
+    assert out[:len(safe)] == safe
+    # the resend is no longer in the history
+    s = _ready(StreamOptions(history_size=4))
+    _job(s, [f"G1 X{i}" for i in range(50)])
+    first = _sent(s.take_output())
+    s.history.clear()  # (the history's bound passed by)
+    n0 = first[1][0]  # type: ignore[index]
+    s.resync = n0
+    s._end_resync()
+    s._pump(0.3)
+    assert s.job.final == "failed" and "no longer in the history" in s.job.reason
+    assert _sent(s.take_output())[:5] == ["M104 S0", "M140 S0", "G91", "G1 Z5 F600", "G90"]
+
+
 def test_polls_m105_without_autoreport_and_interleaves_console() -> None:
     s = MarlinStreamer(StreamOptions(temp_interval=2.0))
     s.connected(0.0)
