@@ -8,11 +8,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _imports(folder: Path) -> dict[str, set[str]]:
-    """Every module each .py file under `folder` imports (absolute names; relative resolved)."""
+def _imports(folder: Path, root: Path = ROOT) -> dict[str, set[str]]:
+    """Every module each .py file under `folder` imports (absolute names; relative resolved
+    against the file's package, `camber.<folders below root>`)."""
     found: dict[str, set[str]] = {}
     for path in folder.rglob("*.py"):
-        rel = path.relative_to(ROOT)
+        rel = path.relative_to(root)
         pkg_parts = ["camber", *rel.parts[:-1]]
         names: set[str] = set()
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
@@ -53,7 +54,20 @@ def test_protocol_is_sans_io() -> None:
     assert _offenders("host/protocol", banned) == []
 
 
-def test_checker_sees_relative_imports(tmp_path: Path) -> None:
-    """The checker itself must catch `from ..host import x` written inside slicer/."""
-    names = _imports(ROOT / "host")
-    assert any("camber.host.errors" in n for ns in names.values() for n in ns)
+def test_dashboard_is_a_client() -> None:
+    """host/tui talks to the daemon's API only: it never drives the printer link itself."""
+    banned = ("camber.host.printer", "camber.host.streamer", "camber.host.daemon",
+              "camber.host.transport", "camber.host.protocol", "camber.host.jobs",
+              "camber.host.dobot_link", "serial")
+    assert _offenders("host/tui", banned) == []
+
+
+def test_checker_resolves_relative_imports(tmp_path: Path) -> None:
+    """The checker must see `from ..host import x` written inside slicer/ as camber.host."""
+    (tmp_path / "slicer" / "sub").mkdir(parents=True)
+    (tmp_path / "slicer" / "sub" / "m.py").write_text(
+        "from ...host import printer\nfrom ..errors import X\nimport serial.tools\n")
+    names = _imports(tmp_path / "slicer", root=tmp_path)["slicer/sub/m.py"]
+    assert "camber.host.printer" in names
+    assert "camber.slicer.errors.X" in names
+    assert "serial.tools" in names
