@@ -5,7 +5,9 @@ profile with `protocol: dobot`).
 Threads: the transport's reader runs the state machine on each received chunk; a ticker thread
 runs its timers and reopens a vanished port. Both hold one lock around the state machine and
 write under it, so bytes go out in the order the machine made them. `on_event` is called from
-these threads (never under the lock).
+these threads (never under that lock), one event at a time and in the order they were made (a
+dispatch lock is held from collecting events to delivering them): a listener must be quick and
+must not wait for another thread that uses the printer (the daemon only hands them to asyncio).
 """
 
 from __future__ import annotations
@@ -193,6 +195,9 @@ class Printer:
         self.reconnect_s = reconnect_s
         self.m: LinkMachine = machine or _machine_for(profile)
         self._lock = threading.RLock()
+        # held from taking the machine's events to delivering them, so that the two threads
+        # (reader, ticker) deliver them in the order they were made; never taken under _lock
+        self._dispatch_lock = threading.RLock()
         self._transport: SerialTransport | None = None
         self._ticker: threading.Thread | None = None
         self._stop = threading.Event()
@@ -219,14 +224,18 @@ class Printer:
                                             daemon=True)
             self._ticker.start()
         deadline = time.monotonic() + timeout
+        failed = False
         with self._state_changed:
             while self.m.state not in ("idle", "printing", "paused"):
                 left = deadline - time.monotonic()
                 if self.m.state == "error" or left <= 0:
-                    why = self._last_reason or "no answer"
-                    self.disconnect()
-                    raise RunFailed(f"printer did not answer the handshake ({why})", self.port)
+                    failed = True
+                    break
                 self._state_changed.wait(min(left, 0.1))
+        if failed:  # disconnect outside the condition: it joins the ticker, which notifies it
+            why = self._last_reason or "no answer"
+            self.disconnect()
+            raise RunFailed(f"printer did not answer the handshake ({why})", self.port)
 
     def _open(self) -> None:
         t = SerialTransport(self.port, self.baud, self._on_data, self._on_lost)
@@ -300,11 +309,15 @@ class Printer:
             self._wake.clear()
 
     def _dispatch(self) -> None:
-        with self._lock:
-            events = self.m.take_events()
-            if self._extra_events:
-                events += self._extra_events
-                self._extra_events = []
+        with self._dispatch_lock:
+            with self._lock:
+                events = self.m.take_events()
+                if self._extra_events:
+                    events += self._extra_events
+                    self._extra_events = []
+            self._deliver(events)
+
+    def _deliver(self, events: list[tuple[str, dict[str, Any]]]) -> None:
         for kind, data in events:
             if kind == "state":
                 self._last_reason = data.get("reason", "") or self._last_reason

@@ -623,8 +623,9 @@ class MarlinStreamer:
 
     def _progress(self, now: float, force: bool) -> None:
         job = self.job
-        if job is None or (not force and now - self._last_progress < 0.25):
-            return
+        if job is None or job.final is not None or (
+                not force and now - self._last_progress < 0.25):
+            return  # none after job_done: it would be stale
         self._last_progress = now
         self._emit("progress", **self.job_status(now))
 
@@ -672,12 +673,13 @@ class MarlinStreamer:
     def _close_job(self, final: str, reason: str) -> None:
         job = self.job
         assert job is not None
-        job.final = final
         job.reason = reason
         job.stats = self.job_stats()
         elapsed = max(self.now - job.started, 1e-9)
         job.stats["elapsed_s"] = round(elapsed, 3)
         job.stats["lines_per_s"] = round(job.stats["lines"] / elapsed, 1)
+        self._progress(self.now, force=True)  # the last one, before job_done
+        job.final = final
         self._emit("job_done", state=final, reason=reason, stats=job.stats)
         if self.state in ("printing", "paused"):
             self._set_state("idle")

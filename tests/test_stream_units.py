@@ -199,6 +199,22 @@ def test_lost_ok_probe_and_no_doubling() -> None:
     assert s.counters["timeouts"] >= 1 and "lines_resent" not in s.counters
 
 
+def test_last_progress_comes_before_job_done_and_none_after() -> None:
+    s = _ready()
+    cmds = [f"G1 X{i}" for i in range(4)]
+    _job(s, cmds)
+    s.take_output()
+    for _ in range(4):
+        s.receive("ok", 0.11)
+    s.receive("ok T:20.0 /0.0 B:20.0 /0.0", 0.12)  # the fence: done
+    kinds = [(k, d) for k, d in s.take_events() if k in ("progress", "job_done")]
+    assert [k for k, _ in kinds[-2:]] == ["progress", "job_done"]
+    assert kinds[-2][1]["lines_sent"] == 4 and kinds[-2][1]["progress"] == 1.0
+    s.tick(1.0)
+    s.tick(2.0)
+    assert not [k for k, _ in s.take_events() if k == "progress"]  # stale after job_done
+
+
 def test_nothing_numbered_behind_unacknowledged_m110() -> None:
     s = _ready()
     _job(s, ["G1 X1", "M110 N5", "G1 X2", "G1 X3"])
