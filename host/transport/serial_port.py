@@ -6,10 +6,13 @@ detection of a port that vanished (USB unplugged, pty closed).
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 from collections.abc import Callable
 
 import serial
+
+log = logging.getLogger(__name__)
 
 
 class PortError(Exception):
@@ -18,7 +21,8 @@ class PortError(Exception):
 
 class SerialTransport:
     """Open with :meth:`open`; bytes arrive at `on_data(data)` on the reader thread; when the
-    port fails, `on_lost(reason)` is called once (on the reader thread) and the reader stops."""
+    port fails, or `on_data` raises (logged), the port is closed, `on_lost(reason)` is called
+    once (on the reader thread) and the reader stops."""
 
     def __init__(self, url: str, baud: int, on_data: Callable[[bytes], None],
                  on_lost: Callable[[str], None]) -> None:
@@ -88,7 +92,12 @@ class SerialTransport:
                 reason = _why(err)
                 break
             if data:
-                self._on_data(data)
+                try:
+                    self._on_data(data)
+                except Exception as err:  # a bug while handling data: report the port lost
+                    log.exception("serial %s: error while handling received data", self.url)
+                    reason = f"internal error handling received data: {_why(err)}"
+                    break
         if not self._closing:
             self._ser = None
             with contextlib.suppress(Exception):
