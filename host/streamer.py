@@ -125,6 +125,7 @@ class MarlinStreamer:
         self._since_poll = 0            # job lines sent since the last M105
         self._lossy_until = -math.inf   # faults seen recently: settle the window often
         self._probe_backoff = 1.0
+        self._encoded: tuple[int, str, bytes] = (-1, "", b"")   # the last line _room sized
 
     # ------------------------------------------------------------------ outputs
 
@@ -362,7 +363,12 @@ class MarlinStreamer:
 
     def _write(self, n: int | None, command: str, now: float, *, job_line: JobLine | None = None,
                console: bool = False, after_resync: bool = False) -> None:
-        data = mp.encode_numbered(n, command) if n is not None else mp.encode_unnumbered(command)
+        cached = self._encoded
+        if n is not None and cached[0] == n and cached[1] == command:
+            data = cached[2]  # built by _room just before
+        else:
+            data = mp.encode_numbered(n, command) if n is not None \
+                else mp.encode_unnumbered(command)
         code = mp.command_code(command)
         self._out.append(data)
         self.window.push(Entry(n, len(data), now, code,
@@ -402,8 +408,11 @@ class MarlinStreamer:
     def _room(self, command: str, n: int | None) -> bool:
         if self.opt.one_line_at_a_time:
             return len(self.window) == 0
-        size = len(mp.encode_numbered(n, command)) if n is not None else len(command) + 1
-        return self.window.fits(size)
+        if n is None:
+            return self.window.fits(len(command) + 1)
+        data = mp.encode_numbered(n, command)
+        self._encoded = (n, command, data)  # _write sends these bytes if this line goes
+        return self.window.fits(len(data))
 
     def _pump(self, now: float) -> None:
         """Send whatever may go now, in priority order: resends, host commands, job lines."""

@@ -43,6 +43,7 @@ class Window:
         self.capacity = capacity
         self.entries: deque[Entry] = deque()
         self.nbytes = 0
+        self._probes = 0             # M105 entries among them (kept, not counted per call)
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -55,6 +56,7 @@ class Window:
         """Record a line just written."""
         self.entries.append(entry)
         self.nbytes += entry.nbytes
+        self._probes += entry.probe
 
     def oldest(self) -> Entry | None:
         """The entry waiting longest, or None."""
@@ -62,11 +64,12 @@ class Window:
 
     def probes(self) -> int:
         """How many M105 probes are in flight."""
-        return sum(1 for e in self.entries if e.probe)
+        return self._probes
 
     def _pop(self) -> Entry:
         e = self.entries.popleft()
         self.nbytes -= e.nbytes
+        self._probes -= e.probe
         return e
 
     def ack_plain(self) -> list[Entry]:
@@ -108,6 +111,7 @@ class Window:
         """Forget one entry (a probe given up as lost)."""
         self.entries.remove(entry)
         self.nbytes -= entry.nbytes
+        self._probes -= entry.probe
 
     def drop_from(self, n: int) -> list[Entry]:
         """Forget numbered entries n and later (the firmware refused or flushed them); probes
@@ -121,6 +125,7 @@ class Window:
                 kept.append(e)
         self.entries = kept
         self.nbytes = sum(e.nbytes for e in kept)
+        self._probes = sum(e.probe for e in kept)
         return dropped
 
     def clear(self) -> list[Entry]:
@@ -128,4 +133,5 @@ class Window:
         out = list(self.entries)
         self.entries.clear()
         self.nbytes = 0
+        self._probes = 0
         return out

@@ -33,6 +33,11 @@ def test_window_never_counts_more_free_than_true(sent: list[tuple[int, bool]],
         retired += len(w.ack_plain() if a == "plain" else w.ack_probe())
     assert retired <= before and len(w) == before - retired
     assert w.nbytes == sum(e.nbytes for e in w.entries)
+    assert w.probes() == sum(e.probe for e in w.entries)
+    if w.entries:
+        w.remove(w.entries[-1])
+    w.drop_from(len(sent) // 2)
+    assert w.probes() == sum(e.probe for e in w.entries)
 
 
 def test_window_ack_number_and_drop() -> None:
