@@ -149,3 +149,28 @@ def test_pause_resume_cancel(sim_factory, tmp_path: Path) -> None:  # noqa: F811
         assert len(sim.records()) == n_after < 400  # the queue was stopped
     finally:
         p.disconnect()
+
+
+def test_cancel_while_starting_runs_nothing(sim_factory, tmp_path: Path) -> None:  # noqa: F811
+    """A cancel that arrives while start_job translates the file is not lost."""
+    import threading
+
+    sim = sim_factory("dobot", time_scale=0.2)
+    _job(tmp_path / "np.gcode", 20_000)
+    p = Printer(sim.port, PROFILE)
+    p.connect(timeout=10)
+    try:
+        n0 = len(sim.records())
+        t = threading.Thread(target=p.start_job, args=(tmp_path / "np.gcode", "np"), daemon=True)
+        t.start()
+        deadline = time.monotonic() + 10
+        while not getattr(p, "_starting", True) and t.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.0005)  # until start_job is reading the file
+        p.cancel()
+        t.join(60)
+        out = p.wait_job(10)
+        time.sleep(0.3)
+        assert out.state == "cancelled", out
+        assert len(sim.records()) - n0 < 5 and p.status().state == "idle"
+    finally:
+        p.disconnect()
