@@ -14,6 +14,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from proctree import alive, tree
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -155,46 +156,13 @@ def test_closing_the_terminal_ends_the_demo_and_its_children(tmp_path: Path) -> 
         info = json.loads(next(runs.glob("*/data/daemon.json")).read_text())
         daemon = int(info["pid"])
         deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and len(_tree(daemon)) < 2:
+        while time.monotonic() < deadline and len(tree(daemon)) < 2:
             time.sleep(0.2)
-        children = _tree(daemon)
+        children = tree(daemon)
         assert len(children) >= 2, children  # the daemon and its simulator
     finally:
         end_session(session)
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and _alive(children):
+    while time.monotonic() < deadline and alive(children):
         time.sleep(0.3)
-    assert not _alive(children), "the daemon or simulator outlived the closed terminal"
-
-
-def _procs() -> dict[int, tuple[int, str]]:
-    """pid -> (parent pid, state) of every process (from /proc)."""
-    found = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        found[int(entry.name)] = (int(fields[1]), fields[0])
-    return found
-
-
-def _tree(root: int) -> set[int]:
-    """`root` and its live descendants (the daemon, its simulator, its slicing worker)."""
-    procs = _procs()
-    tree = {root} if root in procs and procs[root][1] != "Z" else set()
-    grew = True
-    while grew:
-        grew = False
-        for pid, (ppid, state) in procs.items():
-            if ppid in tree and pid not in tree and state != "Z":
-                tree.add(pid)
-                grew = True
-    return tree
-
-
-def _alive(pids: set[int]) -> set[int]:
-    procs = _procs()
-    return {p for p in pids if p in procs and procs[p][1] != "Z"}
+    assert not alive(children), "the daemon or simulator outlived the closed terminal"

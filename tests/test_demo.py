@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proctree import alive, tree
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -23,39 +24,6 @@ def demo_cmd(*args: str) -> list[str]:
 
 def _env() -> dict[str, str]:
     return dict(os.environ, PYTHONUNBUFFERED="1")
-
-
-def _procs() -> dict[int, tuple[int, str]]:
-    """pid -> (parent pid, state) of every process (from /proc)."""
-    found = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        found[int(entry.name)] = (int(fields[1]), fields[0])
-    return found
-
-
-def _tree(root: int) -> set[int]:
-    """`root` and its live descendants (the daemon, its simulator, its slicing worker)."""
-    procs = _procs()
-    tree = {root} if root in procs and procs[root][1] != "Z" else set()
-    grew = True
-    while grew:
-        grew = False
-        for pid, (ppid, state) in procs.items():
-            if ppid in tree and pid not in tree and state != "Z":
-                tree.add(pid)
-                grew = True
-    return tree
-
-
-def _alive(pids: set[int]) -> set[int]:
-    procs = _procs()
-    return {p for p in pids if p in procs and procs[p][1] != "Z"}
 
 
 def test_two_headless_demos_at_once_complete(tmp_path: Path) -> None:
@@ -70,7 +38,7 @@ def test_two_headless_demos_at_once_complete(tmp_path: Path) -> None:
         m = re.search(r"daemon pid=(\d+) api=(\S+) inbox=(\S+) folder=(\S+)", out)
         assert m, out
         apis.append(m.group(2))
-        assert not _alive({int(m.group(1))}), "the daemon outlived the demo"
+        assert not alive({int(m.group(1))}), "the daemon outlived the demo"
         assert not Path(m.group(4)).exists(), "the temp folder was left behind"
         assert "printing" in out  # it followed the job through the print
     assert apis[0] != apis[1]
@@ -107,17 +75,17 @@ def test_sighup_ends_the_daemon_and_simulator(tmp_path: Path) -> None:
     assert pgid is not None, proc.stderr.read() if proc.stderr else ""
     # Wait until the daemon has started its simulator (a child of the daemon).
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and len(_tree(pgid)) < 2:
+    while time.monotonic() < deadline and len(tree(pgid)) < 2:
         time.sleep(0.2)
-    children = _tree(pgid)
+    children = tree(pgid)
     assert len(children) >= 2, children
     proc.send_signal(signal.SIGHUP)
     proc.communicate(timeout=60)
     assert proc.returncode != 0
     deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and _alive(children):
+    while time.monotonic() < deadline and alive(children):
         time.sleep(0.2)
-    assert not _alive(children), "children outlived the demo after SIGHUP"
+    assert not alive(children), "children outlived the demo after SIGHUP"
 
 
 def test_headless_demo_that_does_not_complete_exits_1_with_the_reason(tmp_path: Path) -> None:
@@ -127,4 +95,4 @@ def test_headless_demo_that_does_not_complete_exits_1_with_the_reason(tmp_path: 
     assert r.returncode == 1, r.stdout + r.stderr
     assert "error: the demo print ended timeout: the print did not finish within 3 s" in r.stderr
     m = re.search(r"daemon pid=(\d+)", r.stdout)
-    assert m and not _alive({int(m.group(1))})
+    assert m and not alive({int(m.group(1))})
