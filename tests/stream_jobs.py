@@ -3,9 +3,11 @@ a simulator executed against what the job holds."""
 
 from __future__ import annotations
 
+import bisect
 import random
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 #: Commands the host itself may add to a job: status queries and messages.
 STATUS = {"M105", "M114", "M115", "M110", "M155", "M117", "M73", "M27", "M31"}
@@ -69,22 +71,43 @@ class Delivery:
     lost: list[int] = field(default_factory=list)
 
 
-def check_delivery(job: list[str], executed: list[str]) -> Delivery:
-    """Compare what ran with the job."""
+def check_delivery(job: list[str], executed: list[str] | list[dict[str, Any]]) -> Delivery:
+    """Compare what ran with the job. `executed` is the simulator's commands, or its log records
+    (dicts with `cmd` and `n`). A job line that never ran as itself is `damaged` (it ran in a
+    form the firmware could not tell from good) when, without records, an unrecognised command
+    ran right after its predecessor; with records also when the firmware ran every number
+    between its neighbours' numbers (Marlin runs numbers only in sequence) and at least as many
+    of those numbered commands were damaged as job lines are missing there (e.g. a line spliced
+    by an RX overflow onto a probe's tail, with a bit flip the XOR checksum cannot see). Else it
+    is `lost`."""
     index = {c: k for k, c in enumerate(job)}
     d = Delivery()
     seen = [False] * len(job)
     other_after: set[int] = set()  # job index k such that a non-job command ran right after k
     last = -1
     runs: dict[int, int] = {}
-    for c in executed:
-        k = index.get(c)
+    recs = [e if isinstance(e, dict) else {"cmd": e, "n": None} for e in executed]
+    ran_numbers: set[int] = set()
+    damaged_numbers: list[int] = []
+    number_of: dict[int, int] = {}  # job index -> the line number it ran with
+    for r in recs:
+        k = index.get(r["cmd"])
         if k is not None:
             runs[k] = runs.get(k, 0) + 1
-    for c in executed:
+        if r.get("n") is not None:
+            ran_numbers.add(int(r["n"]))
+    for r in recs:
+        c = r["cmd"]
         k = index.get(c)
+        n = r.get("n")
         if k is None:
-            if _status_like(c):
+            if n is not None:  # a numbered command: its number tells whose it was
+                if c.split(" ", 1)[0].upper() in STATUS:
+                    d.host += 1
+                else:
+                    d.garbage += 1
+                    damaged_numbers.append(int(n))
+            elif _status_like(c):
                 d.host += 1
             else:
                 d.garbage += 1
@@ -100,18 +123,32 @@ def check_delivery(job: list[str], executed: list[str]) -> Delivery:
             d.reordered += 1
         else:
             d.matched += 1
+        if n is not None:
+            number_of[k] = int(n)
         seen[k] = True
         last = max(last, k)
+    damaged_numbers.sort()
     for k, ok in enumerate(seen):
         if ok:
             continue
         prev = k - 1
         while prev >= 0 and not seen[prev]:
             prev -= 1
+        nxt = k + 1
+        while nxt < len(job) and not seen[nxt]:
+            nxt += 1
         if prev in other_after:
             d.damaged += 1
-        else:
-            d.lost.append(k)
+            continue
+        lo, hi = number_of.get(prev), number_of.get(nxt)
+        if lo is not None and hi is not None and lo < hi:
+            between = bisect.bisect_left(damaged_numbers, hi) - \
+                bisect.bisect_right(damaged_numbers, lo)
+            complete = all(x in ran_numbers for x in range(lo + 1, hi))
+            if complete and between >= nxt - prev - 1:
+                d.damaged += 1
+                continue
+        d.lost.append(k)
     d.garbage -= d.damaged
     d.complete = not d.lost and d.reordered == 0
     return d

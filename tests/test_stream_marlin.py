@@ -63,7 +63,7 @@ def test_faulty_link_delivers_every_command_once_in_order(sim_factory, tmp_path:
     elapsed = time.monotonic() - t0
     summary = sim.stop()
     assert out.state == "done", out.reason
-    d = check_delivery(job, sim.commands())
+    d = check_delivery(job, sim.records())
     report = (f"{n} lines in {elapsed:.0f} s: resends {out.stats['resends']}, "
               f"duplicate resends {out.stats['duplicate_resends']}, timeouts "
               f"{out.stats['timeouts']}; the firmware ran {d.damaged} job lines damaged "
